@@ -3,11 +3,13 @@
 One fresh subprocess per (config, size) (clean allocator and oneDNN primitive cache; round-robin in one
 process thrashed the primitive cache and timed its rebuilds). Time: median of `--repeats` forwards
 (batch 1, `inference_mode`, final iteration only) after `--warmup` forwards; network only (event
-representations excluded). Ratio = time / reference time at the same size. Memory: `ru_maxrss` after the
-forwards minus `ru_maxrss` before the first one (model and inputs built); on CUDA `max_memory_allocated`.
+representations excluded). Ratio = time / reference time at the same size and precision; `x fp32` = time /
+the same config's fp32 time (bf16: `EmotiveNet.set_precision("bf16")`, convolutions in bfloat16).
+Memory: `ru_maxrss` after the forwards minus `ru_maxrss` before the first one (model and inputs built);
+on CUDA `max_memory_allocated`.
 On a shared machine run it when it is quiet: other processes' load inflates every row.
 
-    .venv/bin/python bench/model.py [--device cuda] [--threads 2] [--repeats 5]
+    .venv/bin/python bench/model.py [--device cuda] [--threads 2] [--repeats 5] [--precisions fp32 bf16]
 """
 
 from __future__ import annotations
@@ -24,14 +26,14 @@ SIZES = ((480, 640), (320, 960))
 PAPER = "paper (A6000, 320x960): EMoTive 40 ms, E-RAFT 49 ms (0.82x)"
 
 
-def _setup(name: str, h: int, w: int, device: str):
+def _setup(name: str, h: int, w: int, device: str, precision: str = "fp32"):
     import torch
 
     from emotive_core.model import EmotiveNet, load_config
 
     torch.manual_seed(0)
     cfg = load_config(name)
-    net = EmotiveNet(cfg).eval().to(device)
+    net = EmotiveNet(cfg).eval().to(device).set_precision(precision)
     g = torch.Generator().manual_seed(0)
     batch = {
         "voxel_prev": torch.randn(1, cfg.num_bins, h, w, generator=g),
@@ -50,7 +52,7 @@ def _sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def _worker(name: str, h: int, w: int, device: str, warmup: int, repeats: int) -> dict:
+def _worker(name: str, h: int, w: int, device: str, warmup: int, repeats: int, precision: str) -> dict:
     import resource
     import statistics
     import time
@@ -59,7 +61,7 @@ def _worker(name: str, h: int, w: int, device: str, warmup: int, repeats: int) -
 
     from emotive_core.model import count_parameters
 
-    cfg, net, batch = _setup(name, h, w, device)
+    cfg, net, batch = _setup(name, h, w, device, precision)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
     times = []
     with torch.inference_mode():
@@ -80,6 +82,7 @@ def _worker(name: str, h: int, w: int, device: str, warmup: int, repeats: int) -
         "config": name,
         "variant": cfg.variant,
         "size": f"{h}x{w}",
+        "precision": precision,
         "params": count_parameters(net),
         "iters": cfg.iters,
         "levels": cfg.corr_levels,
@@ -98,53 +101,58 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--configs", nargs="+", default=list(CONFIGS))
     ap.add_argument("--sizes", nargs="+", default=[f"{h}x{w}" for h, w in SIZES])
-    ap.add_argument("--worker", nargs=3, metavar=("CONFIG", "H", "W"), help=argparse.SUPPRESS)
+    ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
+    ap.add_argument("--worker", nargs=4, metavar=("CONFIG", "H", "W", "PRECISION"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     import torch
 
     torch.set_num_threads(args.threads)
     if args.worker:
-        name, h, w = args.worker
-        print(json.dumps(_worker(name, int(h), int(w), args.device, args.warmup, args.repeats)))
+        name, h, w, prec = args.worker
+        print(json.dumps(_worker(name, int(h), int(w), args.device, args.warmup, args.repeats, prec)))
         return 0
     configs = list(dict.fromkeys([*args.configs, REFERENCE]))
     rows = []
-    for size in args.sizes:
+    jobs = [(size, prec, name) for size in args.sizes for prec in args.precisions for name in configs]
+    for size, prec, name in jobs:
         h, w = (int(v) for v in size.split("x"))
-        for name in configs:
-            cmd = [
-                sys.executable,
-                str(Path(__file__).resolve()),
-                "--worker",
-                name,
-                str(h),
-                str(w),
-                "--device",
-                args.device,
-                "--threads",
-                str(args.threads),
-                "--warmup",
-                str(args.warmup),
-                "--repeats",
-                str(args.repeats),
-            ]
-            out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
-            rows.append(json.loads(out.strip().splitlines()[-1]))
+        cmd = [
+            sys.executable,
+            str(Path(__file__).resolve()),
+            "--worker",
+            name,
+            str(h),
+            str(w),
+            prec,
+            "--device",
+            args.device,
+            "--threads",
+            str(args.threads),
+            "--warmup",
+            str(args.warmup),
+            "--repeats",
+            str(args.repeats),
+        ]
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+        rows.append(json.loads(out.strip().splitlines()[-1]))
     mem = "cuda max_memory_allocated" if args.device.startswith("cuda") else "ru_maxrss delta (subprocess)"
     print(
         f"device {args.device}; torch.set_num_threads({args.threads}); batch 1; median of {args.repeats} "
         f"forwards after {args.warmup} warm-up; memory: {mem}"
     )
     print(
-        f"{'config':<16}{'size':<9}{'params':>10}{'it':>4}{'lvl':>4}{'bins':>5}{'median s':>10}"
-        f"{'min s':>8}{'peak MiB':>10}{'x ref':>7}"
+        f"{'config':<16}{'size':<9}{'prec':<6}{'params':>10}{'it':>4}{'lvl':>4}{'bins':>5}{'median s':>10}"
+        f"{'min s':>8}{'peak MiB':>10}{'x ref':>7}{'x fp32':>8}"
     )
+    index = {(r["config"], r["size"], r["precision"]): r for r in rows}
     for row in rows:
-        ref = next(r for r in rows if r["config"] == REFERENCE and r["size"] == row["size"])
+        ref = index[(REFERENCE, row["size"], row["precision"])]
+        fp32 = index.get((row["config"], row["size"], "fp32"))
+        vs32 = f"{row['median_s'] / fp32['median_s']:>8.2f}" if fp32 else f"{'-':>8}"
         print(
-            f"{row['config']:<16}{row['size']:<9}{row['params']:>10,}{row['iters']:>4}{row['levels']:>4}"
-            f"{row['bins']:>5}{row['median_s']:>10.3f}{row['min_s']:>8.3f}{row['peak_mib']:>10.0f}"
-            f"{row['median_s'] / ref['median_s']:>7.2f}"
+            f"{row['config']:<16}{row['size']:<9}{row['precision']:<6}{row['params']:>10,}{row['iters']:>4}"
+            f"{row['levels']:>4}{row['bins']:>5}{row['median_s']:>10.3f}{row['min_s']:>8.3f}{row['peak_mib']:>10.0f}"
+            f"{row['median_s'] / ref['median_s']:>7.2f}{vs32}"
         )
     print(PAPER)
     return 0

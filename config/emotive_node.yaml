@@ -1,5 +1,5 @@
 # Parameters of emotive_node (ros2 run emotive_ros emotive_node --ros-args --params-file ...).
-# Read-only parameters (topics, type, checkpoint, device, queue_size) are fixed at start-up;
+# Read-only parameters (topics, type, checkpoint, device, precision, num_threads, queue_size) are fixed at start-up;
 # the others can be changed at run time with `ros2 param set`.
 emotive_node:
   ros__parameters:
@@ -12,6 +12,7 @@ emotive_node:
     checkpoint: ""                           # "" = the embedded default model
     device: auto                             # auto, cpu, cuda, cuda:N
     num_threads: 0                           # torch CPU threads; 0 = one per core
+    precision: fp32                          # fp32, or bf16 (faster on AMX / AVX512-BF16 CPUs; bench/model.py)
     iterations: 0                            # GRU iterations, 0 = the model's default (6)
     input_scale: 1.0                         # spatial scale of the model input, 0.125..1 (< 1: faster)
     max_output_rate_hz: 0.0                  # outputs per second of sensor time, 0 = every window

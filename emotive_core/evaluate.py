@@ -89,7 +89,8 @@ def zero_baseline(name: str = "zero") -> EvalModel:
     return EvalModel(name=name, net=None, source="baseline: flow 0, M = 1")
 
 
-def load_model(spec: str, device: torch.device, iters: int | None = None) -> EvalModel:
+def load_model(spec: str, device: torch.device, iters: int | None = None,
+               precision: str = "fp32") -> EvalModel:
     """`NAME=PATH` or `PATH` (name: the file stem, or its folder's name for `model` /
     `checkpoint_last`) -> EvalModel via `Emotive.from_checkpoint`."""
     from emotive_core.model.inference import Emotive
@@ -101,10 +102,10 @@ def load_model(spec: str, device: torch.device, iters: int | None = None) -> Eva
         name = p.parent.name if p.stem in ("model", "checkpoint_last") and p.parent.name else p.stem
     if not name or not path:
         raise EvalError(f"--checkpoint {spec!r}: expected PATH or NAME=PATH")
-    emo = Emotive.from_checkpoint(path, device=device)
+    emo = Emotive.from_checkpoint(path, device=device, precision=precision)
     extra = emo.meta.get("extra", {}) if isinstance(emo.meta, dict) else {}
     info = {"variant": emo.cfg.variant, "step": extra.get("step"), "train_elapsed_s": extra.get("elapsed_s"),
-            "parameters": int(sum(p.numel() for p in emo.net.parameters()))}
+            "parameters": int(sum(p.numel() for p in emo.net.parameters())), "precision": precision}
     return EvalModel(name=name, net=emo.net.eval(), source=str(path), iters=iters, info=info)
 
 
@@ -331,6 +332,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-samples", type=int, default=None, help="evaluate this many samples, evenly spread")
     p.add_argument("--num-vis", type=int, default=4, help="samples to draw per model (default 4)")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
+    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"),
+                   help="inference precision of every checkpoint (bf16: convolutions in bfloat16)")
     p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads")
     p.add_argument("--no-progress", action="store_true")
     return p
@@ -344,7 +347,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from emotive_core.data.carla import CarlaEvent3D
 
         dev = torch.device(args.device)
-        models = [load_model(spec, dev, args.iters) for spec in args.checkpoint]
+        models = [load_model(spec, dev, args.iters, args.precision) for spec in args.checkpoint]
         models += [zero_baseline(b) for b in args.baseline]
         data = CarlaEvent3D(args.data, args.split)
         report = evaluate(models, data, args.out, device=dev, max_samples=args.max_samples,

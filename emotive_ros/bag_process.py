@@ -383,11 +383,12 @@ def process_bag(
     force: bool = False,
     progress: bool = True,
     report: bool = True,
+    precision: str = "fp32",
 ) -> ProcessSummary:
     """Run the pipeline over bag `inp` and write the outputs to the mcap bag `out` (atomically).
 
     `config` is a `PipelineConfig` (default: the node's defaults); `predictor` overrides the model
-    (else `load_predictor(checkpoint, device)`: the embedded default or a random initialisation).
+    (else `load_predictor(checkpoint, device, precision)`: the embedded default or a random initialisation).
     """
     from tqdm import tqdm
 
@@ -413,7 +414,7 @@ def process_bag(
             if p.exists():
                 raise ProcessError(f"{p} exists; refusing to overwrite it (pass --force)")
     if predictor is None:
-        model = load_predictor(checkpoint, device)
+        model = load_predictor(checkpoint, device, precision)
         predictor, source, random_init = model.predictor, model.source, model.random_init
     else:
         source, random_init = type(predictor).__name__, False
@@ -580,6 +581,12 @@ def add_process(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint", default="", help="model checkpoint (default: the embedded model)")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, auto)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
+    p.add_argument(
+        "--precision",
+        default="fp32",
+        choices=("fp32", "bf16"),
+        help="inference precision (bf16: convolutions in bfloat16, faster on AMX / AVX512-BF16 CPUs)",
+    )
     p.add_argument("--match-tolerance-ms", type=float, default=10.0, help="GT matching tolerance on stamps")
     p.add_argument("--force", action="store_true", help="overwrite the output bag and report")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -625,6 +632,7 @@ def run_process(args: argparse.Namespace) -> int:
         device=args.device,
         force=args.force,
         progress=not args.no_progress,
+        precision=args.precision,
     )
     print(f"input      {args.inp}: {s.messages} messages on {s.event_topic} [{s.event_type}]")
     print(f"model      {s.model}" + ("  (RANDOM INIT: outputs are meaningless)" if s.random_init else ""))

@@ -126,6 +126,12 @@ PARAMETERS: tuple[_Param, ...] = (
         integer_range=_int(0, 256),
     ),
     _Param(
+        "precision",
+        "fp32",
+        "inference precision: fp32, or bf16 (convolutions in bfloat16: faster on AMX / AVX512-BF16 CPUs)",
+        read_only=True,
+    ),
+    _Param(
         "iterations", 0, "GRU refinement iterations; 0 = the model's default (6)", integer_range=_int(0, 64)
     ),
     _Param(
@@ -180,7 +186,9 @@ class EmotiveNode(Node):
                 import torch
 
                 torch.set_num_threads(self._p("num_threads"))
-            model: LoadedModel = load_predictor(self._p("checkpoint"), self._p("device"))
+            model: LoadedModel = load_predictor(
+                self._p("checkpoint"), self._p("device"), self._p("precision")
+            )
             predictor = model.predictor
             self.model_source = model.source
             self.random_init = model.random_init
@@ -267,6 +275,8 @@ class EmotiveNode(Node):
         device = values.get("device", "auto")
         if not (device in ("auto", "cpu", "cuda") or device.startswith("cuda:")):
             return f"device={device!r} is not auto, cpu, cuda or cuda:N"
+        if values.get("precision", "fp32") not in ("fp32", "bf16"):
+            return f"precision={values['precision']!r} is not fp32 or bf16"
         fid = values.get("frame_id", "")
         if fid != fid.strip() or "\n" in fid:
             return f"frame_id={fid!r} has surrounding whitespace"

@@ -387,8 +387,13 @@ def resolve_device(device: str) -> str:
     return device
 
 
-def load_predictor(checkpoint: str = "", device: str = "auto") -> LoadedModel:
-    """The EMoTive model: `checkpoint`, else the embedded default, else a random initialisation."""
+def load_predictor(checkpoint: str = "", device: str = "auto", precision: str = "fp32") -> LoadedModel:
+    """The EMoTive model: `checkpoint`, else the embedded default, else a random initialisation.
+
+    precision: `fp32` or `bf16` (convolutions in bfloat16, several times faster on AMX / AVX512-BF16 CPUs).
+    """
+    if precision not in ("fp32", "bf16"):
+        raise PipelineError(f"precision={precision!r} is not fp32 or bf16")
     from pathlib import Path
 
     path = Path(checkpoint).expanduser() if checkpoint else None
@@ -399,14 +404,16 @@ def load_predictor(checkpoint: str = "", device: str = "auto") -> LoadedModel:
 
     dev = resolve_device(device)
     if path is not None:
-        return LoadedModel(Emotive.from_checkpoint(path, dev), str(path), False, dev)
+        return LoadedModel(Emotive.from_checkpoint(path, dev, precision), str(path), False, dev)
     find_default = getattr(inference, "default_checkpoint", None)  # the embedded model, once shipped
     default = find_default() if find_default is not None else None
     if default is not None:
-        return LoadedModel(Emotive.from_checkpoint(default, dev), str(default), False, dev)
+        return LoadedModel(Emotive.from_checkpoint(default, dev, precision), str(default), False, dev)
     from emotive_core.model.config import ModelConfig
 
-    return LoadedModel(Emotive.from_config(ModelConfig(), dev), "random initialisation", True, dev)
+    return LoadedModel(
+        Emotive.from_config(ModelConfig(), dev, precision=precision), "random initialisation", True, dev
+    )
 
 
 class MeanDisplacementPredictor:

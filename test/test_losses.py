@@ -58,6 +58,13 @@ def test_sequence_weights_and_valid_mask() -> None:
     assert float(parts["mid"]) == pytest.approx(expect_mid, rel=1e-9)
     assert float(total) == pytest.approx(expect_flow + expect_mid, rel=1e-9)
     assert float(parts["epe"]) == pytest.approx(0.5, rel=1e-12)
+    t_valid = torch.as_tensor(valid)
+    args = (outs, torch.as_tensor(gt), t_valid, torch.as_tensor(gt_mid), t_valid)
+    total20, parts20 = emotive_loss(*args, lambda_t=0.0, mid_weight=20.0)
+    assert float(parts20["mid"]) == pytest.approx(expect_mid, rel=1e-9)  # the part is reported unweighted
+    assert float(total20) == pytest.approx(expect_flow + 20.0 * expect_mid, rel=1e-9)
+    with pytest.raises(LossInputError, match="mid_weight"):
+        emotive_loss(*args, mid_weight=-1.0)
 
 
 def test_temporal_gradient_is_zero_for_linear_motion_and_matches_scipy() -> None:

@@ -8,9 +8,11 @@ import torch
 import torch.nn.functional as F
 from scipy.interpolate import BSpline
 from tiny_model import TINY as TINY_BASE
+from torch import nn
 
 from emotive_core.model import BatchError, ConfigError, EmotiveNet, ModelConfig, flow_at, load_config
-from emotive_core.model.corr import SpatialCorr, TemporalCorr
+from emotive_core.model.corr import SpatialCorr, TemporalCorr, avg_pool_2x2
+from emotive_core.model.extractor import InstanceNorm
 from emotive_core.model.upsample import convex_upsample
 from emotive_core.motion_in_depth import fuse_motion_in_depth, motion_in_depth
 from emotive_core.nurbs import Trajectory
@@ -172,16 +174,33 @@ def test_motion_in_depth_matches_the_math_core() -> None:
     cfg = tiny_cfg("emotive")
     net = EmotiveNet(cfg).double()
     batch = {k: v.double() for k, v in random_batch(cfg, 1, 16, 24, seed=9).items()}
+    seen: dict[str, torch.Tensor] = {}
+    coarse_mid = net._coarse_mid
+
+    def record(free, knots, weights, key_times):  # the 1/8-res trajectories of the last refinement
+        seen.update(free=free, knots=knots, weights=weights, keys=key_times)
+        seen["mid"] = coarse_mid(free, knots, weights, key_times)
+        return seen["mid"]
+
+    net._coarse_mid = record  # type: ignore[method-assign]
     with torch.no_grad():
         out = net(batch, iters=2)[-1]
     assert out.flow.abs().max() > 1e-3  # a non-trivial trajectory
-    traj = out.trajectory()
-    for y, x in [(0, 0), (3, 17), (9, 5), (15, 23)]:
-        px = Trajectory(traj.control_points[0, y, x], traj.weights[0, y, x], traj.knots[0, y, x], traj.degree)
-        keys = out.key_times[0, :, y, x].tolist()
+    mid8 = seen["mid"][0]  # [H8, W8]
+    assert mid8.shape == (2, 3) and (mid8 - 1).abs().max() > 1e-6
+    for y, x in [(0, 0), (1, 2), (0, 1)]:
+        cp = torch.cat([torch.zeros(1, 2, dtype=torch.float64), seen["free"][0, :, :, y, x]]) * 8.0
+        px = Trajectory(cp, seen["weights"][0, y, x], seen["knots"][0, y, x], cfg.traj_degree)
+        keys = seen["keys"][0, y, x].tolist()
         mids = torch.stack([motion_in_depth(px, tau1=t, eps=cfg.mid_eps) for t in keys])
         ref = fuse_motion_in_depth(mids, keys, tau_k=1.0)
-        torch.testing.assert_close(out.motion_in_depth[0, 0, y, x], ref, atol=1e-9, rtol=1e-9)
+        torch.testing.assert_close(mid8[y, x], ref, atol=1e-9, rtol=1e-9)
+    # full res: a convex combination of the 3x3 coarse neighbours (outside the image: M = 1, no motion)
+    full = out.motion_in_depth[0, 0]
+    padded = F.pad(mid8, (1, 1, 1, 1), value=1.0)
+    for y, x in [(0, 0), (7, 9), (12, 20), (15, 23)]:
+        hood = padded[y // 8 : y // 8 + 3, x // 8 : x // 8 + 3]
+        assert hood.min() - 1e-12 <= full[y, x] <= hood.max() + 1e-12
 
 
 def test_density_variant_uses_the_density() -> None:
@@ -234,3 +253,42 @@ def test_config_round_trip_and_errors(tmp_path) -> None:
         ModelConfig(num_ctrl=3, degree=3)
     with pytest.raises(ConfigError, match="kymo_bins"):
         ModelConfig(kymo_bins=100)
+
+
+@pytest.mark.parametrize("shape", [(5, 1, 12, 16), (2, 3, 7, 9)])
+def test_pyramid_pooling_equals_avg_pool2d(shape: tuple[int, ...]) -> None:
+    x = torch.randn(*shape, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    torch.testing.assert_close(avg_pool_2x2(x), F.avg_pool2d(x, 2, stride=2), atol=1e-15, rtol=0)
+
+
+@pytest.mark.parametrize("shape", [(2, 6, 9, 11), (3, 4, 13)])
+def test_instance_norm_equals_torch_instance_norm(shape: tuple[int, ...]) -> None:
+    x = torch.randn(*shape, generator=torch.Generator().manual_seed(2), dtype=torch.float64) * 3 + 1
+    ref = (nn.InstanceNorm2d if len(shape) == 4 else nn.InstanceNorm1d)(shape[1])(x)
+    torch.testing.assert_close(InstanceNorm(shape[1])(x), ref, atol=1e-12, rtol=0)
+    cl = x.contiguous(memory_format=torch.channels_last) if len(shape) == 4 else x
+    torch.testing.assert_close(InstanceNorm(shape[1])(cl), ref, atol=1e-12, rtol=0)
+
+
+@pytest.mark.parametrize("variant", ["emotive", "spatial"])
+def test_bf16_precision_is_close_to_fp32_and_switches_back(variant: str) -> None:
+    torch.manual_seed(3)
+    cfg = tiny_cfg(variant)
+    net = EmotiveNet(cfg).eval()
+    batch = random_batch(cfg, 1, 40, 56, seed=3)
+    with torch.inference_mode():
+        ref = net(batch, iters=3, all_outputs=False)[-1]
+        net.set_precision("bf16")
+        assert net.precision == "bf16"
+        got = net(batch, iters=3, all_outputs=False)[-1]
+        net.set_precision("fp32")
+        again = net(batch, iters=3, all_outputs=False)[-1]
+    assert got.flow.dtype == got.motion_in_depth.dtype == torch.float32
+    assert torch.isfinite(got.flow).all() and torch.isfinite(got.motion_in_depth).all()
+    assert ref.flow.abs().max() > 1e-2  # a non-trivial prediction to compare
+    # bfloat16 keeps 8 bits of mantissa: the flow agrees to a few percent of its range, not exactly
+    err = (got.flow - ref.flow).abs().max() / ref.flow.abs().max()
+    assert 0 < err < 0.1
+    torch.testing.assert_close(again.flow, ref.flow, atol=0, rtol=0)  # fp32 again: bit-identical
+    with pytest.raises(ConfigError, match="precision"):
+        net.set_precision("fp16")

@@ -208,7 +208,8 @@ def test_packets_in_flow_mid_and_cloud_out(make_harness: Callable[..., Harness],
     h.connect()
     assert h.spin_until(lambda: h.node.event_type != "", 5.0)
     h.publish(range(41), pace_s=0.002)  # 41 ms: windows ending at +20, +30, +40 ms
-    assert h.spin_until(lambda: all(len(v) >= 3 for v in h.got.values())), {
+    # generous: returns as soon as all arrive; a loaded 2-core machine can take over 10 s for the clouds
+    assert h.spin_until(lambda: all(len(v) >= 3 for v in h.got.values()), 40.0), {
         k: len(v) for k, v in h.got.items()
     }
 
@@ -453,3 +454,17 @@ def test_console_node_starts_and_stops_on_ctrl_c(tmp_path: Any) -> None:
     text = log.read_text()
     assert rc == 0, text
     assert "Traceback" not in text, text
+
+
+def test_params_file_lists_every_parameter_with_its_default() -> None:
+    from pathlib import Path
+
+    import yaml
+
+    from emotive_ros.node import PARAMETERS, EmotiveNode
+
+    path = Path(__file__).resolve().parents[1] / "config" / "emotive_node.yaml"
+    values = yaml.safe_load(path.read_text())["emotive_node"]["ros__parameters"]
+    assert values == {p.name: p.default for p in PARAMETERS}
+    assert "precision" in EmotiveNode._validate({"precision": "fp16"})
+    assert EmotiveNode._validate({"precision": "bf16"}) == ""

@@ -19,6 +19,15 @@ def window_offsets(radius: int, device: torch.device, dtype: torch.dtype) -> Ten
     return torch.arange(-radius, radius + 1, device=device, dtype=dtype)
 
 
+def avg_pool_2x2(x: Tensor) -> Tensor:
+    """`F.avg_pool2d(x, 2, stride=2)` for `[N, C, H, W]` (odd trailing rows / columns dropped, as there) by
+    strided sums: 1.5x faster on CPU for the `[HW, 1, H, W]` correlation volumes."""
+    n, c, h, w = x.shape
+    x = x[..., : h - h % 2, : w - w % 2]
+    y = x[..., 0::2, :] + x[..., 1::2, :]
+    return (y[..., 0::2] + y[..., 1::2]) * 0.25
+
+
 class SpatialCorr:
     """All-pairs pyramid: `fmap1`, `fmap2` `[B, D, H, W]` -> lookups `[B, levels * (2r+1)^2, H, W]`."""
 
@@ -27,11 +36,12 @@ class SpatialCorr:
         self.radius = radius
         b, d, h, w = fmap1.shape
         # Paper eq. 3 divides by the feature dim D_s (RAFT divides by sqrt(D_s)); we follow the paper.
-        corr = torch.matmul(fmap1.reshape(b, d, h * w).transpose(1, 2), fmap2.reshape(b, d, h * w)) / d
+        # (the 1/D is applied to fmap1, D x HW values, rather than to the HW x HW volume)
+        corr = torch.matmul((fmap1 / d).reshape(b, d, h * w).transpose(1, 2), fmap2.reshape(b, d, h * w))
         corr = corr.reshape(b * h * w, 1, h, w)
         self.pyramid = [corr]
         for _ in range(levels - 1):
-            corr = F.avg_pool2d(corr, 2, stride=2)
+            corr = avg_pool_2x2(corr)
             self.pyramid.append(corr)
         self.shape = (b, h, w)
 
@@ -72,25 +82,24 @@ def temporal_volumes(feat: Tensor, levels: int = 2) -> list[Tensor]:
     return pyramid
 
 
-def sample_rows(vol: Tensor, vol_index: Tensor, src: Tensor, pos: Tensor) -> Tensor:
-    """Linear interpolation along the last axis of selected rows, zero outside.
+def sample_rows(vol: Tensor, vol_index: Tensor, src: Tensor, centre: Tensor, radius: int) -> Tensor:
+    """Linear interpolation of `2r+1` unit-spaced taps around `centre` along the last axis of selected rows,
+    zero outside.
 
     vol `[B, K, S, L]`; vol_index `[B, J, P]` (long, in `0..K-1`); src `[P]` (long, row in `0..S-1`);
-    pos `[B, J, P, R]` (float positions along L) -> `[B, J, P, R]`.
+    centre `[B, J, P]` (float position along L) -> `[B, J, 2r+1, P]` at `centre + (-r..r)`.
+    The taps are integers apart, so all share one fractional weight: one gather of `2r+2` values.
     """
     b, k, s, length = vol.shape
     flat = vol.reshape(b, k * s * length)
     base = (vol_index * s + src.view(1, 1, -1)) * length  # [B, J, P]
-    i0 = torch.floor(pos)
-    w1 = pos - i0
-    i0 = i0.long()
-    out = torch.zeros_like(pos)
-    for idx, wt in ((i0, 1.0 - w1), (i0 + 1, w1)):
-        ok = (idx >= 0) & (idx < length)
-        gidx = (base.unsqueeze(-1) + idx.clamp(0, length - 1)).reshape(b, -1)
-        val = torch.gather(flat, 1, gidx).reshape(pos.shape)
-        out = out + torch.where(ok, val * wt, torch.zeros((), dtype=val.dtype, device=val.device))
-    return out
+    lo = torch.floor(centre)
+    w1 = (centre - lo).unsqueeze(2).to(vol.dtype)  # [B, J, 1, P]
+    taps = lo.long().unsqueeze(2) + torch.arange(-radius, radius + 2, device=vol.device).view(1, 1, -1, 1)
+    gidx = base.unsqueeze(2) + taps.clamp(0, length - 1)  # [B, J, 2r+2, P]
+    val = torch.gather(flat, 1, gidx.reshape(b, -1)).reshape(gidx.shape)
+    val = val.masked_fill((taps < 0) | (taps >= length), 0.0)
+    return torch.lerp(val[:, :, :-1], val[:, :, 1:], w1)
 
 
 class TemporalCorr:
@@ -114,7 +123,6 @@ class TemporalCorr:
         b, j, _, h, w = disp.shape
         r = self.radius
         dev, dt = disp.device, disp.dtype
-        off = window_offsets(r, dev, dt)
         xs = torch.arange(w, device=dev)
         ys = torch.arange(h, device=dev)
         src_x = xs.repeat(h)  # pixel p = y * W + x
@@ -122,17 +130,12 @@ class TemporalCorr:
         dx = disp[:, :, 0].reshape(b, j, h * w)
         dy = disp[:, :, 1].reshape(b, j, h * w)
         blk = block.reshape(b, j, h * w)
-        has_vol = blk >= 2
+        has_vol = (blk >= 2).to(dt).unsqueeze(2)  # [B, J, 1, P]
         vidx = (blk - 2).clamp(min=0)
         out = []
         for level in range(self.levels):
             scale = 2.0**level
-            px = ((src_x.to(dt) + dx) / scale).unsqueeze(-1) + off  # [B, J, P, R]
-            py = ((src_y.to(dt) + dy) / scale).unsqueeze(-1) + off
-            sx = sample_rows(self.vol_x[level], vidx, src_x, px)
-            sy = sample_rows(self.vol_y[level], vidx, src_y, py)
-            outer = sy.unsqueeze(-1) * sx.unsqueeze(-2)  # [B, J, P, R(dy), R(dx)]
-            outer = outer * has_vol[..., None, None].to(dt)
-            out.append(outer.reshape(b, j, h * w, 1, -1))
-        costs = torch.cat(out, dim=3)  # [B, J, P, levels, R*R]
-        return costs.reshape(b, j, h, w, -1).permute(0, 1, 4, 2, 3).reshape(b, -1, h, w)
+            sx = sample_rows(self.vol_x[level], vidx, src_x, (src_x.to(dt) + dx) / scale, r) * has_vol
+            sy = sample_rows(self.vol_y[level], vidx, src_y, (src_y.to(dt) + dy) / scale, r)
+            out.append(sy.unsqueeze(3) * sx.unsqueeze(2))  # [B, J, R(dy), R(dx), P]
+        return torch.stack(out, dim=2).reshape(b, -1, h, w)  # (key, level, dy, dx) channels

@@ -6,6 +6,7 @@ and crops every output back. Internally control points live at 1/8 resolution in
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import torch
@@ -13,7 +14,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from emotive_core.errors import EmotiveError
-from emotive_core.model.config import ModelConfig
+from emotive_core.model.config import ConfigError, ModelConfig
 from emotive_core.model.corr import SpatialCorr, TemporalCorr
 from emotive_core.model.extractor import SpatialEncoders
 from emotive_core.model.temporal_encoder import TemporalEncoder
@@ -27,13 +28,20 @@ class BatchError(EmotiveError):
     """A model input batch misses a key or has a tensor of the wrong shape."""
 
 
+#: inference precisions: `fp32` (exact, the default) and `bf16` (convolutions in bfloat16 autocast with
+#: channels-last weights; correlation, trajectories and motion in depth stay float32 as in RAFT's mixed
+#: precision). On CPUs with AMX / AVX512-BF16 bf16 is several times faster (bench/model.py).
+PRECISIONS = ("fp32", "bf16")
+
+
 @dataclass
 class EmotiveOutput:
     """One refinement's prediction at full resolution (batch `B`, sensor `H x W`).
 
     control_points `[B, N_c, 2, H, W]` px (P_1 = 0); knots `[B, m, H, W]`; weights `[B, N_c, H, W]`;
     key_times `[B, N_c, H, W]` (the taus of the temporal queries and of the MiD fusion);
-    flow `[B, 2, H, W]` px = T(1); motion_in_depth `[B, 1, H, W]` = Z(1)/Z(0).
+    flow `[B, 2, H, W]` px = T(1); motion_in_depth `[B, 1, H, W]` = Z(1)/Z(0) (Algorithm 1 on the 1/8-res
+    trajectories, convex-upsampled like the flow).
     """
 
     control_points: Tensor
@@ -87,6 +95,7 @@ class EmotiveNet(nn.Module):
         cfg = cfg or ModelConfig()
         cfg.validate()
         self.cfg = cfg
+        self.precision = "fp32"
         self.degree = cfg.traj_degree
         self.n_ctrl = cfg.traj_ctrl
         r2 = (2 * cfg.corr_radius + 1) ** 2
@@ -125,6 +134,23 @@ class EmotiveNet(nn.Module):
             cfg.ctrl_dims,
             cfg.head_dim,
         )
+
+    # -- precision -------------------------------------------------------------------------------------
+    def set_precision(self, precision: str) -> EmotiveNet:
+        """`fp32` or `bf16` (see `PRECISIONS`); bf16 also moves the conv weights to channels-last. -> self."""
+        if precision not in PRECISIONS:
+            raise ConfigError(f"precision={precision!r}; expected one of {PRECISIONS}")
+        fmt = torch.channels_last if precision == "bf16" else torch.contiguous_format
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d):
+                m.weight.data = m.weight.data.contiguous(memory_format=fmt)
+        self.precision = precision
+        return self
+
+    def _amp(self, device: torch.device) -> contextlib.AbstractContextManager:
+        if self.precision == "bf16":
+            return torch.autocast(device.type, dtype=torch.bfloat16)
+        return contextlib.nullcontext()
 
     # -- input handling ------------------------------------------------------------------------------
     def _check_batch(self, batch: dict[str, Tensor]) -> tuple[int, int, int]:
@@ -172,8 +198,14 @@ class EmotiveNet(nn.Module):
         h8, w8 = (h + ph) // 8, (w + pw) // 8
         dev, dt = vp.device, vp.dtype
 
-        fmap_p, fmap_t = self.encoders.features(vp, vc)
-        hidden, context = self.encoders.context(vc)
+        amp = self.precision != "fp32"
+        if amp:
+            vp, vc = (v.contiguous(memory_format=torch.channels_last) for v in (vp, vc))
+        with self._amp(dev):
+            fmap_p, fmap_t = self.encoders.features(vp, vc)
+            hidden, context = self.encoders.context(vc)
+        if amp:  # RAFT's mixed precision: the correlation volumes and the GRU state in float32
+            fmap_p, fmap_t, hidden, context = (x.float() for x in (fmap_p, fmap_t, hidden, context))
         corr_s = SpatialCorr(fmap_p, fmap_t, cfg.corr_levels, cfg.corr_radius)
 
         knots, weights, key_times, corr_t, blocks, key_info = self._trajectory_setup(
@@ -200,15 +232,19 @@ class EmotiveNet(nn.Module):
                 disp = torch.einsum("bhwjn,bnchw->bjchw", rbasis, ctrl)  # T(t_l,j), 1/8 px
                 temporal = corr_t(disp, blocks)
             last = it == iters - 1
-            hidden, delta, mask = self.update(
-                hidden,
-                context,
-                costs,
-                temporal,
-                key_info,
-                free.reshape(b, -1, h8, w8),
-                with_mask=all_outputs or last,
-            )
+            with self._amp(dev):
+                hidden, delta, mask = self.update(
+                    hidden,
+                    context,
+                    costs,
+                    temporal,
+                    key_info,
+                    free.reshape(b, -1, h8, w8),
+                    with_mask=all_outputs or last,
+                )
+            if amp:  # back to float32 NCHW: the trajectory and upsampling math index channels directly
+                hidden, delta = hidden.float(), delta.float().contiguous()
+                mask = None if mask is None else mask.float().contiguous()
             free = free + delta.reshape(free.shape)
             if all_outputs or last:
                 assert mask is not None
@@ -236,7 +272,9 @@ class EmotiveNet(nn.Module):
         assert self.temporal_encoder is not None
         kx = F.pad(batch["kymo_x"], (0, pw))
         ky = F.pad(batch["kymo_y"], (0, ph))
-        f_wt, f_ht = self.temporal_encoder(kx, ky)
+        with self._amp(dev):
+            f_wt, f_ht = self.temporal_encoder(kx, ky)
+        f_wt, f_ht = f_wt.float(), f_ht.float()
         corr_t = TemporalCorr(f_wt, f_ht, cfg.corr_levels, cfg.corr_radius)
         if cfg.variant == "emotive":
             dens = batch["density"].to(dt).permute(0, 2, 3, 1)  # [B, H8, W8, N_a]
@@ -265,8 +303,17 @@ class EmotiveNet(nn.Module):
         self, free: Tensor, mask: Tensor, knots: Tensor, weights: Tensor, key_times: Tensor, h: int, w: int
     ) -> EmotiveOutput:
         b, nf, _, h8, w8 = free.shape
-        up = convex_upsample(free.reshape(b, nf * 2, h8, w8), mask)  # px, padded full res
-        ctrl = torch.cat([torch.zeros_like(up[:, :2]), up], dim=1).reshape(b, nf + 1, 2, 8 * h8, 8 * w8)
+        coarse = free.reshape(b, nf * 2, h8, w8) * 8.0  # 1/8-res px -> px
+        if self.cfg.temporal:
+            # Sec. 3.4 / Alg. 1 evaluated at 1/8 res, then convex-upsampled with the flow's mask (choice):
+            # M is a ratio of derivatives; on the full-res curve the 8x8-constant knots and the tau_k / tau_i
+            # fusion turned block edges into jumps. Upsampling M - 1 makes RAFT's zero padding M = 1 (no
+            # motion, as for the flow) instead of 0; a convex combination of positive M stays positive.
+            mid8 = self._coarse_mid(free, knots, weights, key_times)  # [B, H8, W8]
+            coarse = torch.cat([coarse, mid8.unsqueeze(1) - 1.0], dim=1)
+        up = convex_upsample(coarse, mask, scale=1.0)  # one pass for control points and M, padded full res
+        ctrl = torch.cat([torch.zeros_like(up[:, :2]), up[:, : nf * 2]], dim=1)
+        ctrl = ctrl.reshape(b, nf + 1, 2, 8 * h8, 8 * w8)
 
         def near(x: Tensor) -> Tensor:  # [B, H8, W8, C] -> [B, C, H, W]
             return nearest_upsample(x.permute(0, 3, 1, 2))[..., :h, :w].contiguous()
@@ -274,39 +321,19 @@ class EmotiveNet(nn.Module):
         knots_f, weights_f, keys_f = near(knots), near(weights), near(key_times)
         flow = ctrl[:, -1, :, :h, :w]  # clamped curve: T(1) = P_Nc
         if self.cfg.temporal:
-            mid = self._fused_mid(ctrl, knots, weights, key_times)[..., :h, :w].unsqueeze(1)
+            mid = 1.0 + up[:, nf * 2 :, :h, :w]
         else:
             # a linear trajectory has T'(0) = T'(1): eq. (mid) gives M = 1 exactly.
             mid = torch.ones(b, 1, h, w, device=flow.device, dtype=flow.dtype)
         ctrl = ctrl[..., :h, :w].contiguous()
         return EmotiveOutput(ctrl, knots_f, weights_f, keys_f, flow, mid, self.degree)
 
-    def _fused_mid(self, ctrl: Tensor, knots: Tensor, weights: Tensor, key_times: Tensor) -> Tensor:
-        """Algorithm 1 at the per-pixel key times, fused to tau = 1: `[B, 8*H8, 8*W8]`.
-
-        Knots, weights and key times are constant over each 8x8 block (nearest upsampling), so the
-        rational basis `R_i(t)` and its derivative are computed at 1/8 res and applied to the full-res
-        control points: the same values as `Trajectory.at_and_velocity` on the full-res curve.
-        """
-        from emotive_core.nurbs import basis_derivatives, basis_functions
-
-        b, n, _, hp, wp = ctrl.shape
-        h8, w8 = hp // 8, wp // 8
-        taus = torch.cat([torch.zeros_like(key_times[..., :1]), key_times], dim=-1)  # [B, H8, W8, J+1]
-        wgt = weights.unsqueeze(-2)
-        nw = basis_functions(taus, knots, self.degree) * wgt
-        dnw = basis_derivatives(taus, knots, self.degree) * wgt
-        den = nw.sum(-1, keepdim=True)
-        rb = nw / den
-        drb = (dnw - rb * dnw.sum(-1, keepdim=True)) / den  # T' = sum_i R'_i P_i
-        blocks = ctrl.reshape(b, n, 2, h8, 8, w8, 8)
-        curve = torch.einsum("bhwjn,bnchawd->bjchawd", rb, blocks).reshape(b, -1, 2, hp, wp)
-        vel = torch.einsum("bhwjn,bnchawd->bjchawd", drb, blocks).reshape(b, -1, 2, hp, wp)
-        keys = nearest_upsample(key_times.permute(0, 3, 1, 2))  # [B, J, Hp, Wp]
-        mids = motion_in_depth_from_values(
-            curve[:, 1:], vel[:, :1], vel[:, 1:], keys, self.cfg.mid_eps, dim=2
-        )
-        return convert_motion_in_depth(mids, keys, 1.0).mean(1)
+    def _coarse_mid(self, free: Tensor, knots: Tensor, weights: Tensor, key_times: Tensor) -> Tensor:
+        """Algorithm 1 on the 1/8-res trajectories (control points x 8: full-res px, so `mid_eps` keeps its
+        px^2 meaning) at the per-pixel key times, fused to tau = 1: `[B, H8, W8]`."""
+        ctrl = torch.cat([torch.zeros_like(free[:, :1]), free], dim=1) * 8.0  # [B, N_c, 2, H8, W8]
+        traj = Trajectory(ctrl.permute(0, 3, 4, 1, 2), weights, knots, self.degree)
+        return fused_mid_at_keys(traj, key_times, self.cfg.mid_eps)
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -6,13 +6,30 @@ Stride 8 in total: a 7-tap stride-2 stem, then three residual stages (strides 1,
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
+
+
+class InstanceNorm(nn.Module):
+    """Instance normalisation without affine or running stats (RAFT's), for `[N, C, *S]` maps.
+
+    Computed as a group norm with one group per channel: the same values as `nn.InstanceNorm2d`, but
+    channels-last inputs stay channels-last (the bf16 CPU path), where instance_norm copies to NCHW.
+    """
+
+    def __init__(self, channels: int, eps: float = 1e-5) -> None:
+        super().__init__()
+        self.channels = channels
+        self.eps = eps
+
+    def forward(self, x: Tensor) -> Tensor:
+        return F.group_norm(x, self.channels, eps=self.eps)
 
 
 def _norm(kind: str, channels: int, dim: int) -> nn.Module:
     """Normalisation layer for 1D or 2D maps."""
     if kind == "instance":
-        return nn.InstanceNorm2d(channels) if dim == 2 else nn.InstanceNorm1d(channels)
+        return InstanceNorm(channels)
     if kind == "batch":
         return nn.BatchNorm2d(channels) if dim == 2 else nn.BatchNorm1d(channels)
     if kind == "group":
@@ -73,7 +90,7 @@ class BasicEncoder(nn.Module):
         for m in self.modules():
             if isinstance(m, nn.Conv2d | nn.Conv1d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
-            elif isinstance(m, nn.BatchNorm2d | nn.BatchNorm1d | nn.GroupNorm | nn.InstanceNorm2d):
+            elif isinstance(m, nn.BatchNorm2d | nn.BatchNorm1d | nn.GroupNorm):
                 if m.weight is not None:
                     nn.init.ones_(m.weight)
                     nn.init.zeros_(m.bias)

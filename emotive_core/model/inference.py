@@ -162,10 +162,21 @@ def load_checkpoint(
 class Emotive:
     """A ready network on a device, with event-in / numpy-out prediction."""
 
-    def __init__(self, net: EmotiveNet, device: str | torch.device = "cpu", meta: dict | None = None) -> None:
+    def __init__(
+        self,
+        net: EmotiveNet,
+        device: str | torch.device = "cpu",
+        meta: dict | None = None,
+        precision: str = "fp32",
+    ) -> None:
         self.device = torch.device(device)
-        self.net = net.to(self.device).eval()
+        self.net = net.to(self.device).eval().set_precision(precision)
         self.meta = meta or {}
+
+    @property
+    def precision(self) -> str:
+        """`fp32` (exact) or `bf16` (convolutions in bfloat16: the fast CPU path on AMX / AVX512-BF16)."""
+        return self.net.precision
 
     @property
     def cfg(self) -> ModelConfig:
@@ -177,18 +188,21 @@ class Emotive:
         cfg: ModelConfig | dict | str | os.PathLike[str] | None = None,
         device: str | torch.device = "cpu",
         seed: int | None = 0,
+        precision: str = "fp32",
     ) -> Emotive:
         """An untrained (random, seeded) model from a config, dict, YAML path or bundled name."""
         if seed is not None:
             torch.manual_seed(seed)
-        return cls(EmotiveNet(load_config(cfg)), device)
+        return cls(EmotiveNet(load_config(cfg)), device, precision=precision)
 
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike[str], device: str | torch.device = "cpu") -> Emotive:
-        """Load a checkpoint written by `save_checkpoint` (weights_only)."""
+    def from_checkpoint(
+        cls, path: str | os.PathLike[str], device: str | torch.device = "cpu", precision: str = "fp32"
+    ) -> Emotive:
+        """Load a checkpoint written by `save_checkpoint` (weights_only); `precision` fp32 or bf16."""
         net, data = load_checkpoint(path, device)
         meta = {k: data[k] for k in ("package_version", "format_version", "extra")}
-        return cls(net, device, meta)
+        return cls(net, device, meta, precision)
 
     def save_checkpoint(self, path: str | os.PathLike[str], extra: dict[str, Any] | None = None) -> Path:
         """Write this model's checkpoint atomically."""

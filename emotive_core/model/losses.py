@@ -77,6 +77,7 @@ def emotive_loss(
     lambda_t: float = LAMBDA_T,
     time_grid: int = TIME_GRID,
     lt_reduction: str = "sum",
+    mid_weight: float = 1.0,
 ) -> tuple[Tensor, dict[str, Tensor]]:
     """Sequence losses over the refinements plus the trajectory regulariser.
 
@@ -84,7 +85,8 @@ def emotive_loss(
     window (tau = 1), flow_valid `[B, H, W]`; mid_gt `[B, 1, H, W]` or `[B, H, W]` (Z1/Z0) with
     mid_valid; flow_taus `{tau: (flow [B, 2, H, W], valid [B, H, W] or None)}` for ground truth at
     intermediate times. Iteration k of N gets weight `gamma^(N-k)`; L1 terms are means over valid
-    pixels. `L_t` is applied to the final iteration only (the paper gives no per-iteration form).
+    pixels. `mid_weight` scales `L_depth` (section 3.5 sums the terms unweighted: default 1). `L_t` is
+    applied to the final iteration only (the paper gives no per-iteration form).
     Returns `(total, parts)` with parts `flow`, `mid`, `flow_taus`, `temporal` and `epe` (final, detached).
     """
     if not outputs:
@@ -115,7 +117,9 @@ def emotive_loss(
         for tau, (gt, valid) in taus.items():
             l_taus = l_taus + wk * masked_l1(flow_at(out, tau), gt, valid)
     l_t = temporal_gradient_loss(final, time_grid, lt_reduction) if lambda_t > 0 else zero
-    total = l_flow + l_mid + l_taus + lambda_t * l_t
+    if not mid_weight >= 0:
+        raise LossInputError(f"mid_weight must be >= 0, got {mid_weight}")
+    total = l_flow + mid_weight * l_mid + l_taus + lambda_t * l_t
     with torch.no_grad():
         epe = ((final.flow - flow_gt).norm(dim=1) * fvalid).sum() / fvalid.sum().clamp_min(1.0)
     return total, {"flow": l_flow, "mid": l_mid, "flow_taus": l_taus, "temporal": l_t, "epe": epe}
