@@ -89,6 +89,25 @@ def convert_motion_in_depth(mid: Tensor, tau_from: float | Tensor, tau_to: float
     return (tau_to / tau_from) * (mid - 1.0) + 1.0
 
 
+#: how the per-view estimates are combined at tau = 1: "mean" (Algorithm 1) or "lsq" (our option)
+FUSIONS = ("mean", "lsq")
+
+
+def fuse_views_to_one(mids: Tensor, taus: Tensor, mode: str = "mean") -> Tensor:
+    """Combine views `M_i` at times `taus` (both `[..., J]`, taus in (0, 1]) into `M` at tau = 1: `[...]`.
+
+    `mean`: Algorithm 1, the mean of `(1 / tau_i)(M_i - 1) + 1`. `lsq`: the least-squares line through
+    the origin of `M_i - 1 = s tau_i`, i.e. `1 + sum tau_i (M_i - 1) / sum tau_i^2`. Both are exact when
+    Z is linear in tau. lsq weights view i by tau_i^2, so a short view (whose error the mean
+    multiplies by 1 / tau_i) counts less.
+    """
+    if mode == "mean":
+        return convert_motion_in_depth(mids, taus, 1.0).mean(-1)
+    if mode == "lsq":
+        return 1.0 + ((mids - 1.0) * taus).sum(-1) / (taus * taus).sum(-1)
+    raise MotionInDepthError(f"fusion mode {mode!r}; expected one of {FUSIONS}")
+
+
 def fuse_motion_in_depth(mids: Tensor, taus: Sequence[float], tau_k: float = 1.0, dim: int = -1) -> Tensor:
     """Algorithm 1 fusion: mids `M_i` at `taus[i]` stacked along `dim` -> mean of `M_{i,k}` at `tau_k`."""
     vals = _check_taus(taus.flatten().tolist() if isinstance(taus, Tensor) else taus)

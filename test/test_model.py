@@ -169,9 +169,10 @@ def test_convex_upsampling_of_a_constant_field() -> None:
     torch.testing.assert_close(inner[:, 1], torch.full_like(inner[:, 1], -2.0))
 
 
-def test_motion_in_depth_matches_the_math_core() -> None:
+@pytest.mark.parametrize("fusion", ["mean", "lsq"])
+def test_motion_in_depth_matches_the_math_core(fusion: str) -> None:
     torch.manual_seed(4)
-    cfg = tiny_cfg("emotive")
+    cfg = tiny_cfg("emotive", mid_fusion=fusion)
     net = EmotiveNet(cfg).double()
     batch = {k: v.double() for k, v in random_batch(cfg, 1, 16, 24, seed=9).items()}
     seen: dict[str, torch.Tensor] = {}
@@ -193,7 +194,11 @@ def test_motion_in_depth_matches_the_math_core() -> None:
         px = Trajectory(cp, seen["weights"][0, y, x], seen["knots"][0, y, x], cfg.traj_degree)
         keys = seen["keys"][0, y, x].tolist()
         mids = torch.stack([motion_in_depth(px, tau1=t, eps=cfg.mid_eps) for t in keys])
-        ref = fuse_motion_in_depth(mids, keys, tau_k=1.0)
+        if fusion == "mean":
+            ref = fuse_motion_in_depth(mids, keys, tau_k=1.0)
+        else:  # least-squares slope of M_i - 1 over tau_i, written out
+            t = torch.tensor(keys, dtype=torch.float64)
+            ref = 1 + ((mids - 1) * t).sum() / (t * t).sum()
         torch.testing.assert_close(mid8[y, x], ref, atol=1e-9, rtol=1e-9)
     # full res: a convex combination of the 3x3 coarse neighbours (outside the image: M = 1, no motion)
     full = out.motion_in_depth[0, 0]

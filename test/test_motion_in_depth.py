@@ -11,6 +11,7 @@ from emotive_core.motion_in_depth import (
     MotionInDepthError,
     convert_motion_in_depth,
     fuse_motion_in_depth,
+    fuse_views_to_one,
     fused_motion_in_depth,
     motion_in_depth,
     motion_in_depth_from_values,
@@ -97,6 +98,24 @@ def test_multi_view_fusion_of_exact_values() -> None:
             assert abs(float(fused) - _true_mid(name, tau_k)) < 1e-5
     # the multi-view relation by hand: M at 0.5 = 1.2 -> at 1.0 = 1.4
     assert float(convert_motion_in_depth(torch.tensor(1.2), 0.5, 1.0)) == pytest.approx(1.4)
+
+
+def test_view_fusion_modes() -> None:
+    taus = torch.tensor([1 / 6, 0.5, 1.0], dtype=F64)
+    for name in POINTS:  # exact views (Z linear in tau): both modes give Z1/Z0
+        disp, v0, vk = _exact(name, taus.numpy())
+        mids = motion_in_depth_from_values(torch.tensor(disp), torch.tensor(v0), torch.tensor(vk), taus)
+        for mode in ("mean", "lsq"):
+            assert abs(float(fuse_views_to_one(mids, taus, mode)) - _true_mid(name, 1.0)) < 1e-5
+    # by hand: M - 1 = 0.2 tau, plus an error of 0.05 on the shortest view
+    mids = 1 + 0.2 * taus + torch.tensor([0.05, 0.0, 0.0], dtype=F64)
+    mean = float(fuse_views_to_one(mids, taus, "mean"))
+    lsq = float(fuse_views_to_one(mids, taus, "lsq"))
+    assert mean == pytest.approx(1.2 + 0.05 * 6 / 3)  # the mean multiplies it by 1 / tau = 6, then / 3
+    assert lsq == pytest.approx(1.2 + 0.05 * (1 / 6) / float((taus**2).sum()))
+    assert abs(lsq - 1.2) < abs(mean - 1.2) / 10
+    with pytest.raises(MotionInDepthError, match="fusion"):
+        fuse_views_to_one(mids, taus, "median")
 
 
 def _fit_trajectory(names: list[str]) -> Trajectory:

@@ -3,14 +3,14 @@
 # Data (1,200 samples at 96 x 128; 60 / 20 / 20 % of the sequences for train / val / test):
 #   emotive-generate out/data/synth96x128 --sequences 60 --samples-per-seq 20 --height 96 --width 128 --seed 0
 # Training (the uniform / spatial baselines: the same command plus --set model.variant=uniform|spatial):
-#   emotive-train --config train_cpu_small --data out/data/synth96x128 --out out/train/emotive --max-minutes 60
+#   emotive-train --config train_cpu_small --data out/data/synth96x128 --out out/train/emotive --max-minutes 50
 #
 # Cost on the shared 2-core machine, batch 2 at 96 x 128, 6 refinements, 1 compute thread + 1 loader:
-# 1.7 M parameters; forward + loss + backward 1.9 s, a whole step 3.2 s with the machine loaded by
-# other jobs (load average 6); about 1 s per step was measured for the bare step on a quieter machine
-# (the paper-sized network: 4 s). 2,000 steps fit the hour at ~1.8 s / step. OneCycle needs its
-# length up front: on a busy machine pass --steps (about 3600 / seconds-per-step); --max-minutes
-# always stops cleanly and saves.
+# 1.7 M parameters. With the three variants training side by side (2026-12-14), emotive and uniform ran
+# the 2,000 steps in 44 min (1.3 s / step), spatial in 31 min; two emotive runs side by side: 0.9 s / step.
+# OneCycle needs its length up front: on a busier machine pass --steps (about budget / seconds-per-step);
+# --max-minutes always stops cleanly and saves. The embedded default model was made this way
+# (emotive_core/weights/MODEL_CARD.md).
 
 model:
   variant: emotive

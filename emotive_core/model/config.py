@@ -56,6 +56,8 @@ class ModelConfig:
     dropout: float = 0.0
     density_norm: str = "max"  # "max" (per-pixel D_s / max_n D_s before the softmax) or "none" (raw D_s)
     mid_eps: float = 1e-4  # px^2 (full res), regularises M towards 1 where motion is tiny (method-notes)
+    # Sec. 3.4 / Alg. 1 fuses the views by their mean (default); "lsq" fits M_i - 1 = s tau_i (our option)
+    mid_fusion: str = "mean"
     extra: dict[str, Any] = field(default_factory=dict)  # free-form notes, ignored by the model
 
     def __post_init__(self) -> None:
@@ -122,6 +124,8 @@ class ModelConfig:
                 )
             if self.num_anchors < 2:
                 raise ConfigError(f"num_anchors={self.num_anchors}; the temporal volumes need >= 2")
+        if self.mid_fusion not in ("mean", "lsq"):
+            raise ConfigError(f"mid_fusion={self.mid_fusion!r}; expected 'mean' or 'lsq'")
         if self.density_norm not in ("max", "none"):
             raise ConfigError(f"density_norm={self.density_norm!r}; expected 'max' or 'none'")
         if not self.kymo_sigma > 0:

@@ -20,7 +20,7 @@ from emotive_core.model.extractor import SpatialEncoders
 from emotive_core.model.temporal_encoder import TemporalEncoder
 from emotive_core.model.update import UpdateBlock
 from emotive_core.model.upsample import convex_upsample, nearest_upsample
-from emotive_core.motion_in_depth import convert_motion_in_depth, motion_in_depth_from_values
+from emotive_core.motion_in_depth import fuse_views_to_one, motion_in_depth_from_values
 from emotive_core.nurbs import Trajectory, density_knots_and_weights, uniform_knots_and_weights
 
 
@@ -74,12 +74,13 @@ def velocity_at(output: EmotiveOutput, taus: Tensor) -> Tensor:
     return vel.permute(0, 3, 4, 1, 2)
 
 
-def fused_mid_at_keys(traj: Trajectory, key_times: Tensor, eps: float) -> Tensor:
-    """Algorithm 1 at per-pixel key times `[..., J]` in (0, 1], fused to tau = 1 -> `[...]`."""
+def fused_mid_at_keys(traj: Trajectory, key_times: Tensor, eps: float, fusion: str = "mean") -> Tensor:
+    """Algorithm 1 at per-pixel key times `[..., J]` in (0, 1], fused to tau = 1 -> `[...]`
+    (`fusion`: see `motion_in_depth.fuse_views_to_one`)."""
     taus = torch.cat([torch.zeros_like(key_times[..., :1]), key_times], dim=-1)
     curve, vel = traj.at_and_velocity(taus)  # [..., J+1, 2]
     mids = motion_in_depth_from_values(curve[..., 1:, :], vel[..., :1, :], vel[..., 1:, :], key_times, eps)
-    return convert_motion_in_depth(mids, key_times, 1.0).mean(-1)
+    return fuse_views_to_one(mids, key_times, fusion)
 
 
 class EmotiveNet(nn.Module):
@@ -308,7 +309,7 @@ class EmotiveNet(nn.Module):
             # Sec. 3.4 / Alg. 1 evaluated at 1/8 res, then convex-upsampled with the flow's mask (choice):
             # M is a ratio of derivatives; on the full-res curve the 8x8-constant knots and the tau_k / tau_i
             # fusion turned block edges into jumps. Upsampling M - 1 makes RAFT's zero padding M = 1 (no
-            # motion, as for the flow) instead of 0; a convex combination of positive M stays positive.
+            # motion, as for the flow) instead of 0; each M lies within its 3x3 coarse neighbours' range.
             mid8 = self._coarse_mid(free, knots, weights, key_times)  # [B, H8, W8]
             coarse = torch.cat([coarse, mid8.unsqueeze(1) - 1.0], dim=1)
         up = convex_upsample(coarse, mask, scale=1.0)  # one pass for control points and M, padded full res
@@ -333,7 +334,7 @@ class EmotiveNet(nn.Module):
         px^2 meaning) at the per-pixel key times, fused to tau = 1: `[B, H8, W8]`."""
         ctrl = torch.cat([torch.zeros_like(free[:, :1]), free], dim=1) * 8.0  # [B, N_c, 2, H8, W8]
         traj = Trajectory(ctrl.permute(0, 3, 4, 1, 2), weights, knots, self.degree)
-        return fused_mid_at_keys(traj, key_times, self.cfg.mid_eps)
+        return fused_mid_at_keys(traj, key_times, self.cfg.mid_eps, self.cfg.mid_fusion)
 
 
 def count_parameters(module: nn.Module) -> int:

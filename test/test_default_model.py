@@ -1,0 +1,41 @@
+"""The embedded default model (`emotive_core/weights/default.pt`) on a synthetic sequence it never saw.
+
+Its card reports EPE at 0.5x zero flow on the held-out split; here one fresh sequence per condition
+(seeds outside the training set) must stay clearly below zero flow, so a broken, stale or mis-loaded
+checkpoint fails.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from emotive_core.data.synthetic import SceneConfig, generate_sequence
+from emotive_core.model.inference import Emotive, default_checkpoint
+
+SEED = 20261214  # not a training seed (the card's data uses seed 0)
+
+
+@pytest.fixture(scope="module")
+def model() -> Emotive:
+    path = default_checkpoint()
+    if path is None:
+        pytest.skip("this build ships no embedded default model")
+    return Emotive.from_checkpoint(path)
+
+
+def test_embedded_model_beats_zero_flow_on_unseen_sequences(model: Emotive) -> None:
+    cfg = SceneConfig(height=96, width=128)
+    err, zero, mids = [], [], []
+    for k, cond in enumerate(("day", "night", "fog")):
+        seq = generate_sequence(cfg, cond, 2, seed=SEED + k, name=f"unseen_{cond}")
+        for i in range(len(seq)):
+            s = seq.sample(i)
+            m = model.predict(s.events_prev, s.events_curr, s.sensor_size, s.t_start_us, s.window_us)
+            v = s.flow_valid
+            err.append(float(np.linalg.norm(m.flow - s.flow, axis=0)[v].mean()))
+            zero.append(float(np.linalg.norm(s.flow, axis=0)[v].mean()))
+            mids.append(m.motion_in_depth)
+    ratio = np.mean(err) / np.mean(zero)
+    assert ratio < 0.7, f"EPE {np.mean(err):.2f} px vs zero flow {np.mean(zero):.2f} px ({ratio:.2f}x)"
+    assert all(np.isfinite(m).all() for m in mids)
