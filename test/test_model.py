@@ -13,7 +13,7 @@ from torch import nn
 from emotive_core.model import BatchError, ConfigError, EmotiveNet, ModelConfig, flow_at, load_config
 from emotive_core.model.corr import SpatialCorr, TemporalCorr, avg_pool_2x2
 from emotive_core.model.extractor import InstanceNorm
-from emotive_core.model.upsample import convex_upsample
+from emotive_core.model.upsample import convex_upsample, nearest_upsample
 from emotive_core.motion_in_depth import fuse_motion_in_depth, motion_in_depth
 from emotive_core.nurbs import Trajectory
 
@@ -297,3 +297,10 @@ def test_bf16_precision_is_close_to_fp32_and_switches_back(variant: str) -> None
     torch.testing.assert_close(again.flow, ref.flow, atol=0, rtol=0)  # fp32 again: bit-identical
     with pytest.raises(ConfigError, match="precision"):
         net.set_precision("fp16")
+
+
+def test_nearest_upsampling_repeats_each_value() -> None:
+    x = torch.arange(2 * 3 * 4 * 5, dtype=torch.float32).reshape(2, 3, 4, 5)
+    ref = x.repeat_interleave(8, dim=-2).repeat_interleave(8, dim=-1)
+    assert torch.equal(nearest_upsample(x), ref)
+    assert nearest_upsample(x, 2)[1, 2, 7, 9] == x[1, 2, 3, 4]

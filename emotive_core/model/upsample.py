@@ -27,4 +27,5 @@ def convex_upsample(x: Tensor, mask: Tensor, factor: int = 8, scale: float | Non
 
 def nearest_upsample(x: Tensor, factor: int = 8) -> Tensor:
     """`[B, C, H, W]` -> `[B, C, f*H, f*W]` by repetition (knots and weights are not displacements)."""
-    return x.repeat_interleave(factor, dim=-2).repeat_interleave(factor, dim=-1)
+    b, c, h, w = x.shape
+    return x[:, :, :, None, :, None].expand(b, c, h, factor, w, factor).reshape(b, c, h * factor, w * factor)
