@@ -286,6 +286,31 @@ class Trajectory:
         return curve, vel
 
 
+def fit_trajectory(
+    points: Tensor, taus: Tensor | Sequence[float], weights: Tensor, knots: Tensor, degree: int
+) -> Trajectory:
+    """Least-squares NURBS through samples of a displacement curve, with `P_1 = 0` pinned.
+
+    points `[..., T, 2]` px at taus `[T]` in [0, 1]; weights `[..., n_ctrl]` and knots fixed. The rational
+    basis is linear in the control points, so this is one batched `lstsq` for `P_2..P_n`. Returns the
+    `Trajectory`; needs `T >= n_ctrl - 1` distinct taus.
+    """
+    _check_float("points", points)
+    if points.dim() < 2 or points.shape[-1] != 2:
+        raise NurbsError(f"points must be [..., T, 2], got {tuple(points.shape)}")
+    tau_t = _as_tau(taus, knots)
+    if tau_t.dim() != 1 or tau_t.shape[0] != points.shape[-2]:
+        raise NurbsError(f"taus must be [T={points.shape[-2]}], got {tuple(tau_t.shape)}")
+    if tau_t.shape[0] < weights.shape[-1] - 1:
+        raise NurbsError(f"{tau_t.shape[0]} samples cannot fix {weights.shape[-1] - 1} free control points")
+    _check_tau(tau_t, knots)
+    lead = points.shape[:-2]
+    nb = basis_functions(tau_t.expand(*lead, -1), knots.expand(*lead, -1), degree) * weights.unsqueeze(-2)
+    basis = nb / nb.sum(-1, keepdim=True)  # [..., T, n_ctrl]
+    free = torch.linalg.lstsq(basis[..., 1:], points).solution  # [..., n_ctrl - 1, 2]
+    return Trajectory.from_free_points(free, weights.expand(*lead, -1), knots.expand(*lead, -1), degree)
+
+
 def _interior_from_key_times(key_times: Tensor, degree: int, eps: float) -> Tensor:
     """NURBS Book eq. 9.8 knot averaging: knot j = mean(key[j : j + p]), j = 1..n_ctrl - p - 1 (0-based).
 

@@ -442,7 +442,7 @@ def _write_logs(out: Path, train_rows: list[dict[str, Any]], val_rows: list[dict
         def column(key: str) -> np.ndarray:
             return np.array([r.get(key, math.nan) for r in train_rows], dtype=np.float64)
 
-        for key in ("flow", "mid", "flow_taus"):
+        for key in ("flow", "mid", "flow_taus", "views"):
             if f"loss_{key}" in train_rows[-1]:
                 curves[f"L_{key}"] = (steps, _smooth(column(f"loss_{key}"), smooth))
         if "loss_temporal" in train_rows[-1]:

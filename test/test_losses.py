@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -112,3 +114,27 @@ def test_gradient_flows_and_errors() -> None:
         emotive_loss([], torch.zeros(1, 2, 3, 4))
     with pytest.raises(LossInputError, match="flow_valid"):
         emotive_loss([out], torch.zeros(1, 2, 3, 4, dtype=torch.float64), torch.ones(1, 3, 3))
+
+
+def test_view_consistency_loss() -> None:
+    v = np.array([4.0, -2.0])
+    out = make_output(linear_ctrl(v, h=2, w=3), mid=np.full((1, 1, 2, 3), 1.2))
+    gt_flow = torch.from_numpy(np.broadcast_to(v.reshape(1, 2, 1, 1), (1, 2, 2, 3)).copy())
+    mid_gt = torch.full((1, 1, 2, 3), 1.2, dtype=torch.float64)
+    keys = out.key_times  # [1, 5, 2, 3]
+    exact = dataclasses.replace(out, mid_views=mid_gt.expand_as(keys).clone())
+    _, parts = emotive_loss([exact], gt_flow, mid_gt=mid_gt, view_weight=1.0, lambda_t=0.0)
+    assert float(parts["views"]) == 0.0
+    off = exact.mid_views.clone()
+    off[:, 0] += 0.5  # the first view (key time keys[:, 0]) reads M 0.5 too high at tau = 1
+    wrong = dataclasses.replace(out, mid_views=off)
+    total0, _ = emotive_loss([wrong], gt_flow, mid_gt=mid_gt, lambda_t=0.0)
+    total, parts = emotive_loss([wrong], gt_flow, mid_gt=mid_gt, view_weight=2.0, lambda_t=0.0)
+    expect = float((keys[:, 0] * 0.5).mean()) / keys.shape[1]  # tau_j |error| averaged over the views
+    assert float(parts["views"]) == pytest.approx(expect)
+    assert float(total - total0) == pytest.approx(2.0 * expect)
+    # an output without views (spatial variant, eval mode) adds nothing
+    _, parts = emotive_loss([out], gt_flow, mid_gt=mid_gt, view_weight=1.0, lambda_t=0.0)
+    assert float(parts["views"]) == 0.0
+    with pytest.raises(LossInputError, match="view_weight"):
+        emotive_loss([exact], gt_flow, mid_gt=mid_gt, view_weight=-1.0)

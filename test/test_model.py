@@ -176,30 +176,31 @@ def test_motion_in_depth_matches_the_math_core(fusion: str) -> None:
     net = EmotiveNet(cfg).double()
     batch = {k: v.double() for k, v in random_batch(cfg, 1, 16, 24, seed=9).items()}
     seen: dict[str, torch.Tensor] = {}
-    coarse_mid = net._coarse_mid
+    coarse_views = net._coarse_views
 
     def record(free, knots, weights, key_times):  # the 1/8-res trajectories of the last refinement
         seen.update(free=free, knots=knots, weights=weights, keys=key_times)
-        seen["mid"] = coarse_mid(free, knots, weights, key_times)
-        return seen["mid"]
+        seen["views"] = coarse_views(free, knots, weights, key_times)
+        return seen["views"]
 
-    net._coarse_mid = record  # type: ignore[method-assign]
+    net._coarse_views = record  # type: ignore[method-assign]
     with torch.no_grad():
         out = net(batch, iters=2)[-1]
     assert out.flow.abs().max() > 1e-3  # a non-trivial trajectory
-    mid8 = seen["mid"][0]  # [H8, W8]
-    assert mid8.shape == (2, 3) and (mid8 - 1).abs().max() > 1e-6
-    for y, x in [(0, 0), (1, 2), (0, 1)]:
-        cp = torch.cat([torch.zeros(1, 2, dtype=torch.float64), seen["free"][0, :, :, y, x]]) * 8.0
-        px = Trajectory(cp, seen["weights"][0, y, x], seen["knots"][0, y, x], cfg.traj_degree)
-        keys = seen["keys"][0, y, x].tolist()
-        mids = torch.stack([motion_in_depth(px, tau1=t, eps=cfg.mid_eps) for t in keys])
-        if fusion == "mean":
-            ref = fuse_motion_in_depth(mids, keys, tau_k=1.0)
-        else:  # least-squares slope of M_i - 1 over tau_i, written out
-            t = torch.tensor(keys, dtype=torch.float64)
-            ref = 1 + ((mids - 1) * t).sum() / (t * t).sum()
-        torch.testing.assert_close(mid8[y, x], ref, atol=1e-9, rtol=1e-9)
+    mid8 = torch.zeros(2, 3, dtype=torch.float64)  # Algorithm 1 per coarse pixel, from the math core
+    for y in range(2):
+        for x in range(3):
+            cp = torch.cat([torch.zeros(1, 2, dtype=torch.float64), seen["free"][0, :, :, y, x]]) * 8.0
+            px = Trajectory(cp, seen["weights"][0, y, x], seen["knots"][0, y, x], cfg.traj_degree)
+            keys = seen["keys"][0, y, x].tolist()
+            mids = torch.stack([motion_in_depth(px, tau1=t, eps=cfg.mid_eps) for t in keys])
+            torch.testing.assert_close(seen["views"][0, y, x], mids, atol=1e-9, rtol=1e-9)
+            if fusion == "mean":
+                mid8[y, x] = fuse_motion_in_depth(mids, keys, tau_k=1.0)
+            else:  # least-squares slope of M_i - 1 over tau_i, written out
+                t = torch.tensor(keys, dtype=torch.float64)
+                mid8[y, x] = 1 + ((mids - 1) * t).sum() / (t * t).sum()
+    assert (mid8 - 1).abs().max() > 1e-6
     # full res: a convex combination of the 3x3 coarse neighbours (outside the image: M = 1, no motion)
     full = out.motion_in_depth[0, 0]
     padded = F.pad(mid8, (1, 1, 1, 1), value=1.0)
@@ -304,3 +305,36 @@ def test_nearest_upsampling_repeats_each_value() -> None:
     ref = x.repeat_interleave(8, dim=-2).repeat_interleave(8, dim=-1)
     assert torch.equal(nearest_upsample(x), ref)
     assert nearest_upsample(x, 2)[1, 2, 7, 9] == x[1, 2, 3, 4]
+
+
+def test_density_temperature_flattens_the_weights_only() -> None:
+    torch.manual_seed(3)
+    base = random_batch(tiny_cfg("emotive"), 1, 16, 24)
+    outs = {}
+    for temp in (1.0, 16.0):
+        net = EmotiveNet(tiny_cfg("emotive", density_temperature=temp))
+        outs[temp] = net(base, iters=1)[-1]
+    assert torch.equal(outs[1.0].knots, outs[16.0].knots)  # top-k order and knots do not move
+    assert torch.equal(outs[1.0].key_times, outs[16.0].key_times)
+    for temp, out in outs.items():
+        ratio = out.weights.amax(1) / out.weights.amin(1)  # max-normalised D_s lies in [0, 1]
+        assert float(ratio.max()) <= np.exp(1.0 / temp) * (1 + 1e-6)
+    assert float((outs[1.0].weights.amax(1) / outs[1.0].weights.amin(1)).max()) > np.exp(1 / 16)
+    for bad in (0.0, -1.0, float("inf")):
+        with pytest.raises(ConfigError, match="density_temperature"):
+            ModelConfig(density_temperature=bad)
+
+
+def test_per_view_outputs_in_training_average_to_the_fused_mid() -> None:
+    torch.manual_seed(8)
+    cfg = tiny_cfg("emotive")  # mean fusion: the mean of the converted views is Algorithm 1's M
+    net = EmotiveNet(cfg).double()
+    batch = {k: v.double() for k, v in random_batch(cfg, 2, 16, 24, seed=3).items()}
+    outs = net.train()(batch, iters=2)
+    for out in outs:
+        assert out.mid_views is not None and out.mid_views.shape == (2, cfg.num_ctrl, 16, 24)
+        torch.testing.assert_close(out.mid_views.mean(1, keepdim=True), out.motion_in_depth)
+    with torch.no_grad():
+        assert net.eval()(batch, iters=1)[-1].mid_views is None  # inference skips them
+    assert EmotiveNet(tiny_cfg("spatial")).train()(random_batch(tiny_cfg("spatial"), 1, 16, 16),
+                                                  iters=1)[-1].mid_views is None

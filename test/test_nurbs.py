@@ -20,6 +20,7 @@ from emotive_core.nurbs import (
     basis_functions,
     clamped_knot_vector,
     density_knots_and_weights,
+    fit_trajectory,
     nurbs_curve,
     nurbs_derivative,
     uniform_interior_knots,
@@ -386,3 +387,46 @@ def test_bad_input_raises_typed_error(call, fragment: str) -> None:
     with pytest.raises(NurbsError, match=fragment) as info:
         call()
     assert isinstance(info.value, EmotiveError) and isinstance(info.value, ValueError)
+
+
+def test_fit_trajectory_recovers_a_nurbs_exactly() -> None:
+    g = torch.Generator().manual_seed(5)
+    knots, _, _ = uniform_knots_and_weights((4,), 5, 3, dtype=torch.float64)
+    weights = 0.5 + torch.rand(4, 5, generator=g, dtype=torch.float64)
+    free = torch.randn(4, 4, 2, generator=g, dtype=torch.float64) * 10
+    truth = Trajectory.from_free_points(free, weights, knots, 3)
+    taus = torch.linspace(0, 1, 17, dtype=torch.float64)
+    fit = fit_trajectory(truth.at(taus), taus, weights, knots, 3)
+    torch.testing.assert_close(fit.control_points[..., 1:, :], free)
+    with pytest.raises(NurbsError, match="samples"):
+        fit_trajectory(truth.at(taus[:3]), taus[:3], weights, knots, 3)
+
+
+def _pinhole_curve(taus: Tensor, m: float) -> Tensor:
+    """Image displacement of a point with constant 3D velocity, f = 100 px, Z(1)/Z(0) = m: [T, 2]."""
+    x0, y0, z0 = 2.0, -1.0, 10.0
+    vx, vy, vz = 3.0, 0.5, (m - 1.0) * z0
+    z = z0 + vz * taus
+    u = 100 * (x0 + vx * taus) / z - 100 * x0 / z0
+    v = 100 * (y0 + vy * taus) / z - 100 * y0 / z0
+    return torch.stack([u, v], -1)
+
+
+def test_non_unit_weights_cost_the_motion_in_depth_of_a_fitted_curve() -> None:
+    # A clamped B-spline has linear precision; a NURBS with unequal weights does not, and M is a ratio
+    # of derivatives: the least-squares fit of an exact pinhole curve keeps M with unit weights only.
+    from emotive_core.motion_in_depth import motion_in_depth
+
+    taus = torch.linspace(0, 1, 41, dtype=torch.float64)
+    knots, unit, _ = uniform_knots_and_weights((), 5, 3, dtype=torch.float64)
+    for m in (0.8, 1.1, 1.3):
+        pts = _pinhole_curve(taus, m)
+        err = {}
+        for name, w in {"unit": unit, "e": torch.tensor([1, np.e, 1, np.e, 1], dtype=torch.float64),
+                        "e^(1/16)": torch.tensor([1, np.e ** (1 / 16), 1, np.e ** (1 / 16), 1],
+                                                 dtype=torch.float64)}.items():
+            fit = fit_trajectory(pts, taus, w, knots, 3)
+            err[name] = abs(float(torch.log(motion_in_depth(fit, 1.0))) - np.log(m))
+        assert err["unit"] < 0.01 * abs(np.log(m)) + 1e-4
+        assert err["e"] > 10 * err["unit"] and err["e"] > 0.05
+        assert err["e^(1/16)"] < err["e"] / 8

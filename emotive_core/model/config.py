@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -55,6 +56,9 @@ class ModelConfig:
     context_norm: str = "batch"
     dropout: float = 0.0
     density_norm: str = "max"  # "max" (per-pixel D_s / max_n D_s before the softmax) or "none" (raw D_s)
+    # Sec. 3.3.1 weights = softmax(D_s / density_temperature) (paper: no scale, 1). Non-unit NURBS weights
+    # cost linear precision, and M is a ratio of derivatives: see docs/design-choices.md for the floor.
+    density_temperature: float = 1.0
     mid_eps: float = 1e-4  # px^2 (full res), regularises M towards 1 where motion is tiny (method-notes)
     # Sec. 3.4 / Alg. 1 fuses the views by their mean (default); "lsq" fits M_i - 1 = s tau_i (our option)
     mid_fusion: str = "mean"
@@ -128,6 +132,8 @@ class ModelConfig:
             raise ConfigError(f"mid_fusion={self.mid_fusion!r}; expected 'mean' or 'lsq'")
         if self.density_norm not in ("max", "none"):
             raise ConfigError(f"density_norm={self.density_norm!r}; expected 'max' or 'none'")
+        if not (math.isfinite(self.density_temperature) and self.density_temperature > 0):
+            raise ConfigError(f"density_temperature={self.density_temperature}; expected a finite value > 0")
         if not self.kymo_sigma > 0:
             raise ConfigError(f"kymo_sigma={self.kymo_sigma}; expected > 0 (kymograph bins)")
         if not 0.0 <= self.dropout < 1.0:

@@ -41,7 +41,8 @@ class EmotiveOutput:
     control_points `[B, N_c, 2, H, W]` px (P_1 = 0); knots `[B, m, H, W]`; weights `[B, N_c, H, W]`;
     key_times `[B, N_c, H, W]` (the taus of the temporal queries and of the MiD fusion);
     flow `[B, 2, H, W]` px = T(1); motion_in_depth `[B, 1, H, W]` = Z(1)/Z(0) (Algorithm 1 on the 1/8-res
-    trajectories, convex-upsampled like the flow).
+    trajectories, convex-upsampled like the flow); mid_views `[B, J, H, W]` (training only, else None):
+    each Algorithm 1 view converted to tau = 1, `(M_j - 1) / tau_j + 1`, upsampled the same way.
     """
 
     control_points: Tensor
@@ -51,6 +52,7 @@ class EmotiveOutput:
     flow: Tensor
     motion_in_depth: Tensor
     degree: int
+    mid_views: Tensor | None = None
 
     def trajectory(self) -> Trajectory:
         """The per-pixel NURBS with pixel dims first: leading dims `[B, H, W]`."""
@@ -74,13 +76,17 @@ def velocity_at(output: EmotiveOutput, taus: Tensor) -> Tensor:
     return vel.permute(0, 3, 4, 1, 2)
 
 
+def mid_views_at_keys(traj: Trajectory, key_times: Tensor, eps: float) -> Tensor:
+    """Algorithm 1's views `M_j = Z(tau_j) / Z(0)` at per-pixel key times `[..., J]` in (0, 1]: `[..., J]`."""
+    taus = torch.cat([torch.zeros_like(key_times[..., :1]), key_times], dim=-1)
+    curve, vel = traj.at_and_velocity(taus)  # [..., J+1, 2]
+    return motion_in_depth_from_values(curve[..., 1:, :], vel[..., :1, :], vel[..., 1:, :], key_times, eps)
+
+
 def fused_mid_at_keys(traj: Trajectory, key_times: Tensor, eps: float, fusion: str = "mean") -> Tensor:
     """Algorithm 1 at per-pixel key times `[..., J]` in (0, 1], fused to tau = 1 -> `[...]`
     (`fusion`: see `motion_in_depth.fuse_views_to_one`)."""
-    taus = torch.cat([torch.zeros_like(key_times[..., :1]), key_times], dim=-1)
-    curve, vel = traj.at_and_velocity(taus)  # [..., J+1, 2]
-    mids = motion_in_depth_from_values(curve[..., 1:, :], vel[..., :1, :], vel[..., 1:, :], key_times, eps)
-    return fuse_views_to_one(mids, key_times, fusion)
+    return fuse_views_to_one(mid_views_at_keys(traj, key_times, eps), key_times, fusion)
 
 
 class EmotiveNet(nn.Module):
@@ -284,6 +290,8 @@ class EmotiveNet(nn.Module):
                 # makes softmax one-hot and the rational curve wild. Per-pixel max-normalised D_s keeps the
                 # weights within a factor e; the top-k selection (order) is unchanged.
                 dens = dens / dens.amax(-1, keepdim=True).clamp_min(1e-12)
+            if cfg.density_temperature != 1.0:  # softmax(D_s / T): top-k order and knots unchanged
+                dens = dens / cfg.density_temperature
             knots, weights, key_times = density_knots_and_weights(dens, self.n_ctrl, self.degree)
         else:
             knots, weights, key_times = uniform_knots_and_weights(
@@ -310,8 +318,12 @@ class EmotiveNet(nn.Module):
             # M is a ratio of derivatives; on the full-res curve the 8x8-constant knots and the tau_k / tau_i
             # fusion turned block edges into jumps. Upsampling M - 1 makes RAFT's zero padding M = 1 (no
             # motion, as for the flow) instead of 0; each M lies within its 3x3 coarse neighbours' range.
-            mid8 = self._coarse_mid(free, knots, weights, key_times)  # [B, H8, W8]
+            views8 = self._coarse_views(free, knots, weights, key_times)  # [B, H8, W8, J]
+            mid8 = fuse_views_to_one(views8, key_times, self.cfg.mid_fusion)  # [B, H8, W8]
             coarse = torch.cat([coarse, mid8.unsqueeze(1) - 1.0], dim=1)
+            if self.training:  # per-view M at tau = 1 for the view-consistency loss (losses.py)
+                conv = (views8 - 1.0) / key_times
+                coarse = torch.cat([coarse, conv.permute(0, 3, 1, 2)], dim=1)
         up = convex_upsample(coarse, mask, scale=1.0)  # one pass for control points and M, padded full res
         ctrl = torch.cat([torch.zeros_like(up[:, :2]), up[:, : nf * 2]], dim=1)
         ctrl = ctrl.reshape(b, nf + 1, 2, 8 * h8, 8 * w8)
@@ -321,20 +333,23 @@ class EmotiveNet(nn.Module):
 
         knots_f, weights_f, keys_f = near(knots), near(weights), near(key_times)
         flow = ctrl[:, -1, :, :h, :w]  # clamped curve: T(1) = P_Nc
+        views = None
         if self.cfg.temporal:
-            mid = 1.0 + up[:, nf * 2 :, :h, :w]
+            mid = 1.0 + up[:, nf * 2 : nf * 2 + 1, :h, :w]
+            if up.shape[1] > nf * 2 + 1:
+                views = 1.0 + up[:, nf * 2 + 1 :, :h, :w]
         else:
             # a linear trajectory has T'(0) = T'(1): eq. (mid) gives M = 1 exactly.
             mid = torch.ones(b, 1, h, w, device=flow.device, dtype=flow.dtype)
         ctrl = ctrl[..., :h, :w].contiguous()
-        return EmotiveOutput(ctrl, knots_f, weights_f, keys_f, flow, mid, self.degree)
+        return EmotiveOutput(ctrl, knots_f, weights_f, keys_f, flow, mid, self.degree, views)
 
-    def _coarse_mid(self, free: Tensor, knots: Tensor, weights: Tensor, key_times: Tensor) -> Tensor:
-        """Algorithm 1 on the 1/8-res trajectories (control points x 8: full-res px, so `mid_eps` keeps its
-        px^2 meaning) at the per-pixel key times, fused to tau = 1: `[B, H8, W8]`."""
+    def _coarse_views(self, free: Tensor, knots: Tensor, weights: Tensor, key_times: Tensor) -> Tensor:
+        """Algorithm 1's views on the 1/8-res trajectories (control points x 8: full-res px, so `mid_eps`
+        keeps its px^2 meaning) at the per-pixel key times: `M_j` `[B, H8, W8, J]`."""
         ctrl = torch.cat([torch.zeros_like(free[:, :1]), free], dim=1) * 8.0  # [B, N_c, 2, H8, W8]
         traj = Trajectory(ctrl.permute(0, 3, 4, 1, 2), weights, knots, self.degree)
-        return fused_mid_at_keys(traj, key_times, self.cfg.mid_eps, self.cfg.mid_fusion)
+        return mid_views_at_keys(traj, key_times, self.cfg.mid_eps)
 
 
 def count_parameters(module: nn.Module) -> int:

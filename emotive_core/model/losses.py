@@ -78,6 +78,7 @@ def emotive_loss(
     time_grid: int = TIME_GRID,
     lt_reduction: str = "sum",
     mid_weight: float = 1.0,
+    view_weight: float = 0.0,
 ) -> tuple[Tensor, dict[str, Tensor]]:
     """Sequence losses over the refinements plus the trajectory regulariser.
 
@@ -87,7 +88,14 @@ def emotive_loss(
     intermediate times. Iteration k of N gets weight `gamma^(N-k)`; L1 terms are means over valid
     pixels. `mid_weight` scales `L_depth` (section 3.5 sums the terms unweighted: default 1). `L_t` is
     applied to the final iteration only (the paper gives no per-iteration form).
-    Returns `(total, parts)` with parts `flow`, `mid`, `flow_taus`, `temporal` and `epe` (final, detached).
+    `view_weight` (our addition, default 0 = the paper) adds `L_views`, the same sequence loss on each of
+    Algorithm 1's views: view j at key time tau_j must give `M_j = 1 + tau_j (M_gt - 1)` (exact when Z is
+    linear in tau), i.e. `tau_j |(M_j - 1) / tau_j + 1 - M_gt|`, averaged over the views. Only the fused
+    mean is supervised otherwise, and the views can then cancel each other's nonsense (see
+    docs/design-choices.md). Outputs without `mid_views` (the spatial variant, whose M is 1, or a model in
+    eval mode) add nothing.
+    Returns `(total, parts)` with parts `flow`, `mid`, `flow_taus`, `views`, `temporal` and `epe`
+    (final, detached).
     """
     if not outputs:
         raise LossInputError("outputs is empty: the model returned no iteration")
@@ -106,20 +114,27 @@ def emotive_loss(
             _check_like(gt, final.flow, f"flow_taus[{tau}]"),
             _valid_mask(valid, final.flow, f"flow_taus[{tau}] valid"),
         )
+    if not view_weight >= 0:
+        raise LossInputError(f"view_weight must be >= 0, got {view_weight}")
+    use_views = view_weight > 0 and mid_gt is not None
     zero = final.flow.new_zeros(())
-    l_flow, l_mid, l_taus = zero, zero, zero
+    l_flow, l_mid, l_taus, l_views = zero, zero, zero, zero
     n = len(outputs)
     for k, out in enumerate(outputs, start=1):
         wk = gamma ** (n - k)
         l_flow = l_flow + wk * masked_l1(out.flow, flow_gt, fvalid)
         if mid_gt is not None and mvalid is not None:
             l_mid = l_mid + wk * masked_l1(out.motion_in_depth, mid_gt, mvalid)
+            if use_views and out.mid_views is not None:
+                err = (out.key_times * (out.mid_views - mid_gt)).abs().mean(1)  # [B, H, W]
+                l_views = l_views + wk * (err * mvalid).sum() / mvalid.sum().clamp_min(1.0)
         for tau, (gt, valid) in taus.items():
             l_taus = l_taus + wk * masked_l1(flow_at(out, tau), gt, valid)
     l_t = temporal_gradient_loss(final, time_grid, lt_reduction) if lambda_t > 0 else zero
     if not mid_weight >= 0:
         raise LossInputError(f"mid_weight must be >= 0, got {mid_weight}")
-    total = l_flow + mid_weight * l_mid + l_taus + lambda_t * l_t
+    total = l_flow + mid_weight * l_mid + view_weight * l_views + l_taus + lambda_t * l_t
     with torch.no_grad():
         epe = ((final.flow - flow_gt).norm(dim=1) * fvalid).sum() / fvalid.sum().clamp_min(1.0)
-    return total, {"flow": l_flow, "mid": l_mid, "flow_taus": l_taus, "temporal": l_t, "epe": epe}
+    return total, {"flow": l_flow, "mid": l_mid, "flow_taus": l_taus, "views": l_views, "temporal": l_t,
+                   "epe": epe}
