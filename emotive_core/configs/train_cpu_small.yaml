@@ -49,6 +49,9 @@ loss:
   gamma: 0.8  # paper silent: RAFT
   lambda_t: 1.0e-7  # section 3.5
   intermediate: true  # supervise T(tau) at the generator's taus 0.25 / 0.5 / 0.75 too
+  # Not set here (the shipped default keeps the paper's values): loss.mid_weight (1), loss.view_weight (0)
+  # and model.density_temperature (1). T = 16 with mid_weight 20 cut emotive's test log-mid from 1665 to
+  # 696 at 2,000 steps (emotive_core/weights/MODEL_CARD.md, "Follow-up runs").
 
 data:
   root: null  # --data
