@@ -108,6 +108,18 @@ def fuse_views_to_one(mids: Tensor, taus: Tensor, mode: str = "mean") -> Tensor:
     raise MotionInDepthError(f"fusion mode {mode!r}; expected one of {FUSIONS}")
 
 
+def fusion_gains(taus: Tensor, mode: str = "mean") -> Tensor:
+    """`dM / dM_i` of `fuse_views_to_one` (it is linear in the views): taus `[..., J]` -> `[..., J]`.
+
+    mean: `1 / (J tau_i)`; lsq: `tau_i / sum_k tau_k^2`.
+    """
+    if mode == "mean":
+        return 1.0 / (taus * taus.shape[-1])
+    if mode == "lsq":
+        return taus / (taus * taus).sum(-1, keepdim=True)
+    raise MotionInDepthError(f"fusion mode {mode!r}; expected one of {FUSIONS}")
+
+
 def fuse_motion_in_depth(mids: Tensor, taus: Sequence[float], tau_k: float = 1.0, dim: int = -1) -> Tensor:
     """Algorithm 1 fusion: mids `M_i` at `taus[i]` stacked along `dim` -> mean of `M_{i,k}` at `tau_k`."""
     vals = _check_taus(taus.flatten().tolist() if isinstance(taus, Tensor) else taus)

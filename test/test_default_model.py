@@ -1,8 +1,9 @@
 """The embedded default model (`emotive_core/weights/default.pt`) on a synthetic sequence it never saw.
 
-Its card reports EPE at 0.5x zero flow on the held-out split; here one fresh sequence per condition
-(seeds outside the training set) must stay clearly below zero flow, so a broken, stale or mis-loaded
-checkpoint fails.
+Its card reports EPE at 0.41x zero flow and log-mid at 0.39x `M = 1` on the held-out split; here one
+fresh sequence per condition (seeds outside the training set) must stay clearly below both (measured
+0.51x and 0.45x), so a broken, stale or mis-loaded checkpoint fails (the previous default's log-mid
+was 2.4x `M = 1`).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 
 from emotive_core.data.synthetic import SceneConfig, generate_sequence
+from emotive_core.metrics import mid_valid_mask
 from emotive_core.model.inference import Emotive, default_checkpoint
 
 SEED = 20261214  # not a training seed (the card's data uses seed 0)
@@ -24,9 +26,9 @@ def model() -> Emotive:
     return Emotive.from_checkpoint(path)
 
 
-def test_embedded_model_beats_zero_flow_on_unseen_sequences(model: Emotive) -> None:
+def test_embedded_model_beats_zero_flow_and_unit_mid_on_unseen_sequences(model: Emotive) -> None:
     cfg = SceneConfig(height=96, width=128)
-    err, zero, mids = [], [], []
+    err, zero, mids, log_err, log_zero = [], [], [], [], []
     for k, cond in enumerate(("day", "night", "fog")):
         seq = generate_sequence(cfg, cond, 2, seed=SEED + k, name=f"unseen_{cond}")
         for i in range(len(seq)):
@@ -36,6 +38,12 @@ def test_embedded_model_beats_zero_flow_on_unseen_sequences(model: Emotive) -> N
             err.append(float(np.linalg.norm(m.flow - s.flow, axis=0)[v].mean()))
             zero.append(float(np.linalg.norm(s.flow, axis=0)[v].mean()))
             mids.append(m.motion_in_depth)
+            ok = mid_valid_mask(s.mid, s.mid_valid)
+            log_gt = np.log(s.mid[ok])
+            log_err.append(float(np.abs(np.log(np.clip(m.motion_in_depth[ok], 1e-6, None)) - log_gt).mean()))
+            log_zero.append(float(np.abs(log_gt).mean()))
     ratio = np.mean(err) / np.mean(zero)
     assert ratio < 0.7, f"EPE {np.mean(err):.2f} px vs zero flow {np.mean(zero):.2f} px ({ratio:.2f}x)"
     assert all(np.isfinite(m).all() for m in mids)
+    mid_ratio = np.mean(log_err) / np.mean(log_zero)
+    assert mid_ratio < 0.7, f"log-mid {np.mean(log_err) * 1e4:.0f} vs M = 1 {np.mean(log_zero) * 1e4:.0f}"

@@ -10,7 +10,7 @@ import torch
 from scipy.interpolate import BSpline
 
 from emotive_core.model.emotive import EmotiveOutput
-from emotive_core.model.losses import LossInputError, emotive_loss, temporal_gradient_loss
+from emotive_core.model.losses import LossInputError, emotive_loss, motion_weight, temporal_gradient_loss
 
 KNOTS = np.array([0, 0, 0, 0, 0.5, 1, 1, 1, 1.0])
 GREVILLE = np.array([0, 1 / 6, 0.5, 5 / 6, 1.0])  # linear precision: P_i = v xi_i gives T(tau) = v tau
@@ -138,3 +138,69 @@ def test_view_consistency_loss() -> None:
     assert float(parts["views"]) == 0.0
     with pytest.raises(LossInputError, match="view_weight"):
         emotive_loss([exact], gt_flow, mid_gt=mid_gt, view_weight=-1.0)
+
+
+def test_motion_weight_by_hand_and_in_the_loss() -> None:
+    motion = torch.tensor([0.5, 4.0], dtype=torch.float64, requires_grad=True)
+    w = motion_weight(motion, 2.0)
+    torch.testing.assert_close(w, torch.tensor([0.25, 1.0], dtype=torch.float64))
+    assert not w.requires_grad
+    # in the loss: pixel (0, 0) barely moves, pixel (0, 1) moves 8 px; both read M 0.3 too high
+    v = np.array([4.0, 0.0])
+    out = make_output(linear_ctrl(v, h=1, w=2), mid=np.full((1, 1, 1, 2), 1.3))
+    n = out.key_times.shape[1]
+    sc = torch.full((1, n, 1, 2), 8.0, dtype=torch.float64)
+    sc[..., 0] = 0.01
+    fused_motion = torch.tensor([0.02, 5.0], dtype=torch.float64).view(1, 1, 1, 2)
+    out = dataclasses.replace(out, mid_scale=sc, mid_motion=fused_motion,
+                              mid_views=torch.full((1, n, 1, 2), 1.3, dtype=torch.float64))
+    gt_flow = torch.from_numpy(np.broadcast_to(v.reshape(1, 2, 1, 1), (1, 2, 1, 2)).copy())
+    mid_gt = torch.ones(1, 1, 1, 2, dtype=torch.float64)
+    _, plain = emotive_loss([out], gt_flow, mid_gt=mid_gt, view_weight=1.0, lambda_t=0.0)
+    _, capped = emotive_loss([out], gt_flow, mid_gt=mid_gt, view_weight=1.0, lambda_t=0.0, mid_min_motion=1.0)
+    assert float(plain["mid"]) == pytest.approx(0.3)
+    assert float(capped["mid"]) == pytest.approx(0.3 * (0.02 + 1.0) / 2)
+    views_still = float((out.key_times[0, :, 0, 0] * 0.3 * 0.01).mean())
+    views_moving = float((out.key_times[0, :, 0, 1] * 0.3).mean())
+    assert float(capped["views"]) == pytest.approx((views_still + views_moving) / 2)
+    with pytest.raises(LossInputError, match="mid_min_motion"):
+        emotive_loss([out], gt_flow, mid_gt=mid_gt, mid_min_motion=-1.0)
+
+
+def test_motion_weight_bounds_the_gradient_of_a_still_pixel() -> None:
+    """Algorithm 1 on a pinhole trajectory shrunk by s: the plain |M - M_gt| gradient grows as 1/s, the
+    weighted one stays bounded (section 3.5 has no weighting; this is the mid_min_motion option)."""
+    from emotive_core.model.emotive import mid_views_and_scale
+    from emotive_core.nurbs import Trajectory
+
+    taus = np.linspace(0, 1, 21)
+    x = 40.0 * (1 / (1 - 0.3 * taus) - 1)  # x0 = 40 px from the principal point, approaching: Z1/Z0 = 0.7
+    keys = torch.tensor([[0.5, 1.0]], dtype=torch.float64)
+    grads = {}
+    for s in (1.0, 1e-3, 1e-5):
+        pts = torch.tensor(np.stack([x, 0.5 * x], -1) * s, dtype=torch.float64)
+        cp = torch.zeros(5, 2, dtype=torch.float64)
+        basis = torch.as_tensor(BSpline.design_matrix(taus, KNOTS, 3).toarray())  # scipy: the B-spline basis
+        cp[1:] = torch.linalg.lstsq(basis[:, 1:], pts).solution  # P_1 = 0
+        for c in (0.0, 1.0):
+            ctrl = cp.clone().requires_grad_(True)
+            traj = Trajectory(ctrl.unsqueeze(0), torch.ones(1, 5, dtype=torch.float64),
+                              torch.as_tensor(KNOTS).unsqueeze(0), 3)
+            mids, scale = mid_views_and_scale(traj, keys, 1e-12)
+            assert not scale.requires_grad
+            with torch.no_grad():  # |b_j| = |T'(tau_j) tau_j + T(tau_j)| against finite differences
+                h = 1e-6
+                for j, t in enumerate((0.5, 1.0)):
+                    vel = (traj.at(t) - traj.at(t - h)) / h
+                    ref = (vel * t + traj.at(t)).norm()
+                    assert float(scale[0, j]) == pytest.approx(float(ref), rel=1e-4)
+            err = (mids - (1 - 0.3 * keys)).abs()  # view j's truth Z(tau_j) / Z(0)
+            if c > 0:
+                err = err * motion_weight(scale, c)
+            err.sum().backward()
+            grads[(s, c)] = float(ctrl.grad.norm())
+    assert grads[(1e-3, 0.0)] == pytest.approx(1e3 * grads[(1.0, 0.0)], rel=0.01)  # plain: grows as 1 / s
+    assert grads[(1e-5, 0.0)] == pytest.approx(1e5 * grads[(1.0, 0.0)], rel=0.01)
+    assert grads[(1.0, 1.0)] == grads[(1.0, 0.0)]  # |b| >> c px: weight 1, unchanged
+    assert grads[(1e-3, 1.0)] < 0.05 * grads[(1e-3, 0.0)]
+    assert grads[(1e-5, 1.0)] == pytest.approx(grads[(1e-3, 1.0)], rel=0.05)  # weighted: a bound, ~1/c

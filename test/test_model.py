@@ -180,8 +180,9 @@ def test_motion_in_depth_matches_the_math_core(fusion: str) -> None:
 
     def record(free, knots, weights, key_times):  # the 1/8-res trajectories of the last refinement
         seen.update(free=free, knots=knots, weights=weights, keys=key_times)
-        seen["views"] = coarse_views(free, knots, weights, key_times)
-        return seen["views"]
+        views, scale = coarse_views(free, knots, weights, key_times)
+        seen.update(views=views, scale=scale)
+        return views, scale
 
     net._coarse_views = record  # type: ignore[method-assign]
     with torch.no_grad():
@@ -195,6 +196,9 @@ def test_motion_in_depth_matches_the_math_core(fusion: str) -> None:
             keys = seen["keys"][0, y, x].tolist()
             mids = torch.stack([motion_in_depth(px, tau1=t, eps=cfg.mid_eps) for t in keys])
             torch.testing.assert_close(seen["views"][0, y, x], mids, atol=1e-9, rtol=1e-9)
+            disp, vel = px.at_and_velocity(keys)  # |b_j| = |T'(tau_j) tau_j + T(tau_j)|
+            b = vel * torch.tensor(keys, dtype=torch.float64).unsqueeze(-1) + disp
+            torch.testing.assert_close(seen["scale"][0, y, x], b.norm(dim=-1), atol=1e-9, rtol=1e-9)
             if fusion == "mean":
                 mid8[y, x] = fuse_motion_in_depth(mids, keys, tau_k=1.0)
             else:  # least-squares slope of M_i - 1 over tau_i, written out
@@ -334,7 +338,14 @@ def test_per_view_outputs_in_training_average_to_the_fused_mid() -> None:
     for out in outs:
         assert out.mid_views is not None and out.mid_views.shape == (2, cfg.num_ctrl, 16, 24)
         torch.testing.assert_close(out.mid_views.mean(1, keepdim=True), out.motion_in_depth)
+        assert out.mid_scale is not None and out.mid_scale.shape == out.mid_views.shape
+        assert not out.mid_scale.requires_grad and bool((out.mid_scale >= 0).all())
+        assert torch.equal(out.mid_scale[..., :8, :8], out.mid_scale[..., :1, :1].expand(-1, -1, 8, 8))
+        # the fused M's motion: 1 / sum_j (|dM / dM_j| / |b_j|), mean fusion: dM / dM_j = 1 / (J tau_j)
+        gains = 1.0 / (out.key_times * cfg.num_ctrl)
+        torch.testing.assert_close(out.mid_motion, 1.0 / (gains / out.mid_scale).sum(1, keepdim=True))
     with torch.no_grad():
-        assert net.eval()(batch, iters=1)[-1].mid_views is None  # inference skips them
+        last = net.eval()(batch, iters=1)[-1]
+        assert last.mid_views is None and last.mid_scale is None and last.mid_motion is None  # inference
     assert EmotiveNet(tiny_cfg("spatial")).train()(random_batch(tiny_cfg("spatial"), 1, 16, 16),
                                                   iters=1)[-1].mid_views is None

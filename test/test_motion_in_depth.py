@@ -13,6 +13,7 @@ from emotive_core.motion_in_depth import (
     fuse_motion_in_depth,
     fuse_views_to_one,
     fused_motion_in_depth,
+    fusion_gains,
     motion_in_depth,
     motion_in_depth_from_values,
 )
@@ -116,6 +117,18 @@ def test_view_fusion_modes() -> None:
     assert abs(lsq - 1.2) < abs(mean - 1.2) / 10
     with pytest.raises(MotionInDepthError, match="fusion"):
         fuse_views_to_one(mids, taus, "median")
+
+
+@pytest.mark.parametrize("mode", ["mean", "lsq"])
+def test_fusion_gains_are_the_derivatives_of_the_fusion(mode: str) -> None:
+    taus = torch.tensor([[1 / 6, 0.5, 2 / 3, 1.0], [1 / 3, 0.5, 5 / 6, 1.0]], dtype=F64)
+    gen = torch.Generator().manual_seed(0)
+    mids = (1 + 0.1 * torch.randn(2, 4, dtype=F64, generator=gen)).requires_grad_()
+    fuse_views_to_one(mids, taus, mode).sum().backward()  # linear in the views: the gradient is the gain
+    assert mids.grad is not None
+    torch.testing.assert_close(fusion_gains(taus, mode), mids.grad)
+    with pytest.raises(MotionInDepthError, match="fusion"):
+        fusion_gains(taus, "median")
 
 
 def _fit_trajectory(names: list[str]) -> Trajectory:

@@ -3,7 +3,7 @@
 # Data (1,200 samples at 96 x 128; 60 / 20 / 20 % of the sequences for train / val / test):
 #   emotive-generate out/data/synth96x128 --sequences 60 --samples-per-seq 20 --height 96 --width 128 --seed 0
 # Training (the uniform / spatial baselines: the same command plus --set model.variant=uniform|spatial):
-#   emotive-train --config train_cpu_small --data out/data/synth96x128 --out out/train/emotive --max-minutes 50
+#   emotive-train --config train_cpu_small --data out/data/synth96x128 --out out/train/emotive --max-minutes 90
 #
 # Cost on the shared 2-core machine, batch 2 at 96 x 128, 6 refinements, 1 compute thread + 1 loader:
 # 1.7 M parameters. With the three variants training side by side (2026-12-14), emotive and uniform ran
@@ -35,6 +35,13 @@ model:
   ctrl_dims: [64, 32]
   head_dim: 128
   context_norm: instance  # batch norm with batch 2 is noisy (choice)
+  # Motion in depth (sec. 3.3.1 / 3.4); the paper's values are ModelConfig's defaults (T = 1, no eps).
+  # Sec. 3.3.1 softmax(D_s / T): T = 16 keeps the weights near 1; the paper's T = 1 breaks the linear
+  # precision a derivative ratio needs (least-squares floor 4.15x M = 1's log-mid, 0.29x at T = 16).
+  density_temperature: 16
+  # Alg. 1 regulariser px^2 (paper: none): M -> 1 where the motion is under ~sqrt(eps) px; chosen on
+  # the val split (scripts/mid_eps_sweep.py: 1e-4 -> 852, 3 -> 452 on a model trained without it).
+  mid_eps: 3.0
 
 optim:
   steps: 2000  # the OneCycle length (paper: 60,000 iterations on GPUs); match it to the budget (see top)
@@ -49,9 +56,13 @@ loss:
   gamma: 0.8  # paper silent: RAFT
   lambda_t: 1.0e-7  # section 3.5
   intermediate: true  # supervise T(tau) at the generator's taus 0.25 / 0.5 / 0.75 too
-  # Not set here (the shipped default keeps the paper's values): loss.mid_weight (1), loss.view_weight (0)
-  # and model.density_temperature (1). T = 16 with mid_weight 20 cut emotive's test log-mid from 1665 to
-  # 696 at 2,000 steps (emotive_core/weights/MODEL_CARD.md, "Follow-up runs").
+  # Sec. 3.5 sums L_flow + L_depth (weight 1): an L1 on M (errors ~0.1) is then too weak to learn M in
+  # 2,000 steps (log-mid 2.4x M = 1's); 20 with the motion weights below balances it.
+  mid_weight: 20
+  # our option (paper: unweighted): M terms x min(1, motion / 1 px); caps the per-pixel gradient of the
+  # derivative ratio, which at mid_weight 20 swamped the flow term (grad norm 900 vs spatial's 30)
+  mid_min_motion: 1.0
+  view_weight: 0  # our per-view term: no measurable gain at 4, slower flow at 20 (MODEL_CARD.md)
 
 data:
   root: null  # --data

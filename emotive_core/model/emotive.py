@@ -20,7 +20,7 @@ from emotive_core.model.extractor import SpatialEncoders
 from emotive_core.model.temporal_encoder import TemporalEncoder
 from emotive_core.model.update import UpdateBlock
 from emotive_core.model.upsample import convex_upsample, nearest_upsample
-from emotive_core.motion_in_depth import fuse_views_to_one, motion_in_depth_from_values
+from emotive_core.motion_in_depth import fuse_views_to_one, fusion_gains, motion_in_depth_from_values
 from emotive_core.nurbs import Trajectory, density_knots_and_weights, uniform_knots_and_weights
 
 
@@ -42,7 +42,11 @@ class EmotiveOutput:
     key_times `[B, N_c, H, W]` (the taus of the temporal queries and of the MiD fusion);
     flow `[B, 2, H, W]` px = T(1); motion_in_depth `[B, 1, H, W]` = Z(1)/Z(0) (Algorithm 1 on the 1/8-res
     trajectories, convex-upsampled like the flow); mid_views `[B, J, H, W]` (training only, else None):
-    each Algorithm 1 view converted to tau = 1, `(M_j - 1) / tau_j + 1`, upsampled the same way.
+    each Algorithm 1 view converted to tau = 1, `(M_j - 1) / tau_j + 1`, upsampled the same way;
+    mid_scale `[B, J, H, W]` px (training only, no gradient): each view's denominator length
+    `|b_j| = |T'(tau_j) tau_j + T(tau_j)|`, nearest-upsampled (`|dM_j / dT|` is about `1 / |b_j|`);
+    mid_motion `[B, 1, H, W]` px (the same): the fused M's counterpart `1 / sum_j (g_j / |b_j|)`,
+    `g_j = dM / dM_j` of the fusion (losses.py, `mid_min_motion`).
     """
 
     control_points: Tensor
@@ -53,6 +57,8 @@ class EmotiveOutput:
     motion_in_depth: Tensor
     degree: int
     mid_views: Tensor | None = None
+    mid_scale: Tensor | None = None
+    mid_motion: Tensor | None = None
 
     def trajectory(self) -> Trajectory:
         """The per-pixel NURBS with pixel dims first: leading dims `[B, H, W]`."""
@@ -78,9 +84,19 @@ def velocity_at(output: EmotiveOutput, taus: Tensor) -> Tensor:
 
 def mid_views_at_keys(traj: Trajectory, key_times: Tensor, eps: float) -> Tensor:
     """Algorithm 1's views `M_j = Z(tau_j) / Z(0)` at per-pixel key times `[..., J]` in (0, 1]: `[..., J]`."""
+    return mid_views_and_scale(traj, key_times, eps)[0]
+
+
+def mid_views_and_scale(traj: Trajectory, key_times: Tensor, eps: float) -> tuple[Tensor, Tensor]:
+    """`(M_j, |b_j|)`, both `[..., J]`: the views of `mid_views_at_keys` and the length (px, detached) of
+    each view's denominator vector `b_j = T'(tau_j) tau_j + T(tau_j)`; `|dM_j / dT|` is about `1 / |b_j|`."""
     taus = torch.cat([torch.zeros_like(key_times[..., :1]), key_times], dim=-1)
     curve, vel = traj.at_and_velocity(taus)  # [..., J+1, 2]
-    return motion_in_depth_from_values(curve[..., 1:, :], vel[..., :1, :], vel[..., 1:, :], key_times, eps)
+    disp, vel1 = curve[..., 1:, :], vel[..., 1:, :]
+    mids = motion_in_depth_from_values(disp, vel[..., :1, :], vel1, key_times, eps)
+    with torch.no_grad():
+        scale = (vel1 * key_times.unsqueeze(-1) + disp).norm(dim=-1)
+    return mids, scale
 
 
 def fused_mid_at_keys(traj: Trajectory, key_times: Tensor, eps: float, fusion: str = "mean") -> Tensor:
@@ -318,7 +334,7 @@ class EmotiveNet(nn.Module):
             # M is a ratio of derivatives; on the full-res curve the 8x8-constant knots and the tau_k / tau_i
             # fusion turned block edges into jumps. Upsampling M - 1 makes RAFT's zero padding M = 1 (no
             # motion, as for the flow) instead of 0; each M lies within its 3x3 coarse neighbours' range.
-            views8 = self._coarse_views(free, knots, weights, key_times)  # [B, H8, W8, J]
+            views8, scale8 = self._coarse_views(free, knots, weights, key_times)  # [B, H8, W8, J] each
             mid8 = fuse_views_to_one(views8, key_times, self.cfg.mid_fusion)  # [B, H8, W8]
             coarse = torch.cat([coarse, mid8.unsqueeze(1) - 1.0], dim=1)
             if self.training:  # per-view M at tau = 1 for the view-consistency loss (losses.py)
@@ -333,23 +349,29 @@ class EmotiveNet(nn.Module):
 
         knots_f, weights_f, keys_f = near(knots), near(weights), near(key_times)
         flow = ctrl[:, -1, :, :h, :w]  # clamped curve: T(1) = P_Nc
-        views = None
+        views, scale, motion = None, None, None
         if self.cfg.temporal:
             mid = 1.0 + up[:, nf * 2 : nf * 2 + 1, :h, :w]
             if up.shape[1] > nf * 2 + 1:
                 views = 1.0 + up[:, nf * 2 + 1 :, :h, :w]
+                with torch.no_grad():
+                    gains = fusion_gains(key_times, self.cfg.mid_fusion)
+                    motion8 = 1.0 / (gains / scale8.clamp_min(1e-12)).sum(-1, keepdim=True)
+                    scale, motion = near(scale8), near(motion8)
         else:
             # a linear trajectory has T'(0) = T'(1): eq. (mid) gives M = 1 exactly.
             mid = torch.ones(b, 1, h, w, device=flow.device, dtype=flow.dtype)
         ctrl = ctrl[..., :h, :w].contiguous()
-        return EmotiveOutput(ctrl, knots_f, weights_f, keys_f, flow, mid, self.degree, views)
+        return EmotiveOutput(ctrl, knots_f, weights_f, keys_f, flow, mid, self.degree, views, scale, motion)
 
-    def _coarse_views(self, free: Tensor, knots: Tensor, weights: Tensor, key_times: Tensor) -> Tensor:
+    def _coarse_views(
+        self, free: Tensor, knots: Tensor, weights: Tensor, key_times: Tensor
+    ) -> tuple[Tensor, Tensor]:
         """Algorithm 1's views on the 1/8-res trajectories (control points x 8: full-res px, so `mid_eps`
-        keeps its px^2 meaning) at the per-pixel key times: `M_j` `[B, H8, W8, J]`."""
+        keeps its px^2 meaning) at the per-pixel key times: `(M_j, |b_j|)` `[B, H8, W8, J]` each."""
         ctrl = torch.cat([torch.zeros_like(free[:, :1]), free], dim=1) * 8.0  # [B, N_c, 2, H8, W8]
         traj = Trajectory(ctrl.permute(0, 3, 4, 1, 2), weights, knots, self.degree)
-        return mid_views_at_keys(traj, key_times, self.cfg.mid_eps)
+        return mid_views_and_scale(traj, key_times, self.cfg.mid_eps)
 
 
 def count_parameters(module: nn.Module) -> int:

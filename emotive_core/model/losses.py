@@ -37,6 +37,19 @@ def masked_l1(pred: Tensor, gt: Tensor, valid: Tensor) -> Tensor:
     return (err * valid).sum() / valid.sum().clamp_min(1.0)
 
 
+def motion_weight(motion: Tensor, min_motion: float) -> Tensor:
+    """`min(1, motion / c)` (detached), `c = min_motion` px: caps a motion-in-depth term's per-pixel
+    gradient near `1 / c` (our option; section 3.5 is unweighted).
+
+    `M_j = <a_j, b_j> / |b_j|^2` has `|dM_j / dT|` about `1 / |b_j|` (px^-1): pixels that hardly move
+    give steep gradients for an M their motion barely determines, and at mid_weight 20 they swamped
+    the flow term (grad norm 900 against spatial's 30). motion: `EmotiveOutput.mid_scale` (`|b_j|`,
+    views) or `mid_motion` (the fused M's `1 / sum_j (g_j / |b_j|)`), px.
+    """
+    with torch.no_grad():
+        return (motion / min_motion).clamp(max=1.0)
+
+
 def _check_like(gt: Tensor, pred: Tensor, name: str) -> Tensor:
     if gt.dim() == 3 and pred.shape[1] == 1:
         gt = gt.unsqueeze(1)
@@ -79,6 +92,7 @@ def emotive_loss(
     lt_reduction: str = "sum",
     mid_weight: float = 1.0,
     view_weight: float = 0.0,
+    mid_min_motion: float = 0.0,
 ) -> tuple[Tensor, dict[str, Tensor]]:
     """Sequence losses over the refinements plus the trajectory regulariser.
 
@@ -94,6 +108,9 @@ def emotive_loss(
     mean is supervised otherwise, and the views can then cancel each other's nonsense (see
     docs/design-choices.md). Outputs without `mid_views` (the spatial variant, whose M is 1, or a model in
     eval mode) add nothing.
+    `mid_min_motion` c px (our addition, default 0 = the paper, unweighted): the M terms of each pixel
+    are weighted by `motion_weight` (needs `mid_scale` / `mid_motion`, i.e. a temporal model in train
+    mode), which caps their per-pixel gradient near `1 / c`; still normalised by the valid-pixel count.
     Returns `(total, parts)` with parts `flow`, `mid`, `flow_taus`, `views`, `temporal` and `epe`
     (final, detached).
     """
@@ -116,6 +133,8 @@ def emotive_loss(
         )
     if not view_weight >= 0:
         raise LossInputError(f"view_weight must be >= 0, got {view_weight}")
+    if not mid_min_motion >= 0:
+        raise LossInputError(f"mid_min_motion must be >= 0 px, got {mid_min_motion}")
     use_views = view_weight > 0 and mid_gt is not None
     zero = final.flow.new_zeros(())
     l_flow, l_mid, l_taus, l_views = zero, zero, zero, zero
@@ -124,10 +143,15 @@ def emotive_loss(
         wk = gamma ** (n - k)
         l_flow = l_flow + wk * masked_l1(out.flow, flow_gt, fvalid)
         if mid_gt is not None and mvalid is not None:
-            l_mid = l_mid + wk * masked_l1(out.motion_in_depth, mid_gt, mvalid)
+            w_fused, w_views = mvalid, mvalid.unsqueeze(1)
+            if mid_min_motion > 0 and out.mid_scale is not None and out.mid_motion is not None:
+                w_fused = mvalid * motion_weight(out.mid_motion, mid_min_motion)[:, 0]
+                w_views = w_views * motion_weight(out.mid_scale, mid_min_motion)
+            err = (out.motion_in_depth - mid_gt).abs()[:, 0]  # [B, H, W]
+            l_mid = l_mid + wk * (err * w_fused).sum() / mvalid.sum().clamp_min(1.0)
             if use_views and out.mid_views is not None:
-                err = (out.key_times * (out.mid_views - mid_gt)).abs().mean(1)  # [B, H, W]
-                l_views = l_views + wk * (err * mvalid).sum() / mvalid.sum().clamp_min(1.0)
+                err = (out.key_times * (out.mid_views - mid_gt)).abs() * w_views  # [B, J, H, W]
+                l_views = l_views + wk * err.mean(1).sum() / mvalid.sum().clamp_min(1.0)
         for tau, (gt, valid) in taus.items():
             l_taus = l_taus + wk * masked_l1(flow_at(out, tau), gt, valid)
     l_t = temporal_gradient_loss(final, time_grid, lt_reduction) if lambda_t > 0 else zero
