@@ -6,8 +6,9 @@
 #   emotive-train --config train_cpu_small --data out/data/synth96x128 --out out/train/emotive --max-minutes 90
 #
 # Cost on the shared 2-core machine, batch 2 at 96 x 128, 6 refinements, 1 compute thread + 1 loader:
-# 1.7 M parameters. With the three variants training side by side (2026-12-14), emotive and uniform ran
-# the 2,000 steps in 44 min (1.3 s / step), spatial in 31 min; two emotive runs side by side: 0.9 s / step.
+# 1.7 M parameters. With the three variants training side by side (2026-12-14, session 4), emotive and
+# uniform ran the 2,000 steps in 33 min (1 s / step), spatial in 22 min; with four runs side by side
+# emotive takes about 1.8 s / step, alone about 0.8 s / step.
 # OneCycle needs its length up front: on a busier machine pass --steps (about budget / seconds-per-step);
 # --max-minutes always stops cleanly and saves. The embedded default model was made this way
 # (emotive_core/weights/MODEL_CARD.md).
