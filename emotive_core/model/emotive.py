@@ -352,7 +352,7 @@ class EmotiveNet(nn.Module):
         views, scale, motion = None, None, None
         if self.cfg.temporal:
             mid = 1.0 + up[:, nf * 2 : nf * 2 + 1, :h, :w]
-            if up.shape[1] > nf * 2 + 1:
+            if self.training:  # the views were upsampled with M (above); their motion for the loss weights
                 views = 1.0 + up[:, nf * 2 + 1 :, :h, :w]
                 with torch.no_grad():
                     gains = fusion_gains(key_times, self.cfg.mid_fusion)
