@@ -31,13 +31,10 @@ def _valid_mask(valid: Tensor | None, like: Tensor, name: str) -> Tensor:
     return valid.to(like.dtype)
 
 
-def masked_l1(pred: Tensor, gt: Tensor, valid: Tensor, weight: Tensor | None = None) -> Tensor:
-    """Mean over valid pixels of the L1 norm over channels: pred, gt `[B, C, H, W]`, valid `[B, H, W]`;
-    `weight` `[B, H, W]` scales each pixel's error (the count of valid pixels stays the divisor)."""
-    err = (pred - gt).abs().sum(1) * valid
-    if weight is not None:
-        err = err * weight
-    return err.sum() / valid.sum().clamp_min(1.0)
+def masked_l1(pred: Tensor, gt: Tensor, valid: Tensor) -> Tensor:
+    """Mean over valid pixels of the L1 norm over channels: pred, gt `[B, C, H, W]`, valid `[B, H, W]`."""
+    err = (pred - gt).abs().sum(1)
+    return (err * valid).sum() / valid.sum().clamp_min(1.0)
 
 
 def motion_weight(motion: Tensor, min_motion: float) -> Tensor:
@@ -146,11 +143,14 @@ def emotive_loss(
         wk = gamma ** (n - k)
         l_flow = l_flow + wk * masked_l1(out.flow, flow_gt, fvalid)
         if mid_gt is not None and mvalid is not None:
-            w_fused, w_views = None, mvalid.unsqueeze(1)
+            w_fused, w_views = mvalid, mvalid.unsqueeze(1)
             if mid_min_motion > 0 and out.mid_scale is not None and out.mid_motion is not None:
-                w_fused = motion_weight(out.mid_motion, mid_min_motion)[:, 0]
+                w_fused = mvalid * motion_weight(out.mid_motion, mid_min_motion)[:, 0]
                 w_views = w_views * motion_weight(out.mid_scale, mid_min_motion)
-            l_mid = l_mid + wk * masked_l1(out.motion_in_depth, mid_gt, mvalid, w_fused)
+            # not masked_l1 with a weight: that changes the float summation order, and the shipped default
+            # model (MODEL_CARD.md) is reproducible from its config bit for bit with this form
+            err = (out.motion_in_depth - mid_gt).abs()[:, 0]  # [B, H, W]
+            l_mid = l_mid + wk * (err * w_fused).sum() / mvalid.sum().clamp_min(1.0)
             if use_views and out.mid_views is not None:
                 err = (out.key_times * (out.mid_views - mid_gt)).abs() * w_views  # [B, J, H, W]
                 l_views = l_views + wk * err.mean(1).sum() / mvalid.sum().clamp_min(1.0)
