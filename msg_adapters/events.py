@@ -10,6 +10,13 @@ Event time (us) and ROS time (ns) per encoding (`to_ros_time_ns`):
 - evt3: `t` is the sensor's microsecond counter (24-bit wraps unrolled). ROS time =
   `t * 1000 + offset`, `offset` = header stamp of the first packet minus the sensor time
   at which that packet's time became valid (ROS-time clock drift is not modelled).
+  The words alone cannot tell a 24-bit wrap from a jump back (a looped bag, a sensor reset,
+  garbage words): a packet in which the word decoder took a wrap is checked against its
+  header stamp. If its end time without those wraps is nearer the time the stamp predicts
+  (`(stamp - offset) / 1000`), the time jumped back: the wraps are undone. On a jump back,
+  or where the stamp disagrees with both by more than `TIME_RESET_TOLERANCE_US`, the offset
+  is re-anchored on the first event after the jump (to the packet's stamp) and
+  `stats.time_resets` counts it.
 - mono: `t = (time_base + offset) // 1000` (sensor time). ROS time = `header.stamp + offset`
   (event_camera_msgs README), i.e. `t * 1000 + (stamp - time_base)` of the first packet
   (exact to the rounded-down sub-microsecond part).
@@ -29,7 +36,7 @@ import numpy as np
 
 from emotive_core.errors import EmotiveError
 from emotive_core.events import EVENT_DTYPE
-from msg_adapters.evt3 import Evt3State, decode_evt3
+from msg_adapters.evt3 import Evt3DecodeResult, Evt3State, decode_evt3
 from msg_adapters.legacy import decode_legacy
 from msg_adapters.libcaer import decode_libcaer
 from msg_adapters.mono import decode_mono
@@ -47,6 +54,9 @@ __all__ = [
 ]
 
 SUPPORTED_ENCODINGS: tuple[str, ...] = ("evt3", "mono", "libcaer")
+#: evt3: stamp vs sensor time disagreement (us) past which a wrap packet re-anchors the ROS time
+#: (drivers stamp packets within a few ms of their events; a 24-bit epoch is 16.78 s)
+TIME_RESET_TOLERANCE_US = 100_000
 
 
 class EventMessageError(EmotiveError):
@@ -74,7 +84,8 @@ class DecoderStats:
     valid time (`before_valid_time`), evt3 words of unknown type (`unknown_words`) and whole
     packets that failed to decode (`bad_packets`, with `errors="drop"`; the last message is kept
     in `last_error`). `seq_gaps` counts messages lost according to `seq`; `seq_resets` counts
-    packets whose `seq` did not increase.
+    packets whose `seq` did not increase; `time_resets` counts evt3 packets whose time jumped
+    back or disagreed with the header stamp, so that the sensor-to-ROS time was re-anchored.
     """
 
     packets: int = 0
@@ -89,6 +100,7 @@ class DecoderStats:
     bad_packets: int = 0
     triggers: int = 0
     wraps: int = 0
+    time_resets: int = 0
     last_error: str | None = None
 
     def as_dict(self) -> dict[str, object]:
@@ -144,6 +156,7 @@ class PacketDecoder:
         self._last_seq: int | None = None
         self._ros_offset_ns: int | None = None
         self._first_stamp_ns: int | None = None
+        self._offset_before_reset: int | None = None  # evt3: offset replaced by the last re-anchor
 
     @property
     def sensor_size(self) -> tuple[int, int] | None:
@@ -204,13 +217,19 @@ class PacketDecoder:
             if encoding == "evt3":
                 res = decode_evt3(msg.events, self._evt3, width=width, height=height)  # type: ignore[attr-defined]
                 became_valid = res.state.has_valid_time and not self._evt3.has_valid_time
+                if res.wraps:
+                    wraps = self._check_evt3_wraps(res, self._evt3.high >> 12, stamp_ns)
+                else:
+                    wraps = 0
+                    if self._offset_before_reset is not None and res.events.size:
+                        self._confirm_reanchor(int(res.events["t"][0]), stamp_ns)
                 self._evt3 = res.state
                 if became_valid and self._ros_offset_ns is None and res.state.first_time_us is not None:
                     self._ros_offset_ns = stamp_ns - res.state.first_time_us * 1000
                 st.unknown_words += res.unknown_words
                 st.before_valid_time += res.before_valid_time
                 st.triggers += res.triggers.size
-                st.wraps += res.wraps
+                st.wraps += wraps
                 st.out_of_range += res.out_of_range
                 st.dropped += res.out_of_range + res.unknown_words + res.before_valid_time
                 events = res.events
@@ -239,6 +258,41 @@ class PacketDecoder:
             return np.empty(0, dtype=EVENT_DTYPE)
         st.events += events.size
         return events
+
+    def _check_evt3_wraps(self, res: Evt3DecodeResult, epoch0: int, stamp_ns: int) -> int:
+        """Tell the wraps the word decoder took in one packet from a jump back (module docstring).
+
+        `epoch0`: the 24-bit epoch (`t >> 24`) before the packet. Edits `res` in place (event
+        times, state) where the wraps are undone; returns the wraps kept.
+        """
+        if self._ros_offset_ns is None:  # no stamp reference yet: the words decide
+            return res.wraps
+        expected_us = (stamp_ns - self._ros_offset_ns) // 1000
+        end_us = res.state.time_us
+        undo_us = res.wraps << 24
+        wrap_err, back_err = abs(end_us - expected_us), abs(end_us - undo_us - expected_us)
+        t = res.events["t"]
+        after = (t >> 24) > epoch0  # events after the first wrap the decoder took
+        jumped_back = back_err < wrap_err
+        if jumped_back:
+            res.events["t"] = t - (((t >> 24) - epoch0) << 24)
+            res.state.high -= res.wraps << 12
+        if jumped_back or min(wrap_err, back_err) > TIME_RESET_TOLERANCE_US:
+            self.stats.time_resets += 1
+            if min(wrap_err, back_err) > TIME_RESET_TOLERANCE_US:  # (a looped bag keeps its offset)
+                k = int(np.argmax(after))
+                anchor_us = int(res.events["t"][k]) if after.any() else res.state.time_us
+                self._offset_before_reset = self._ros_offset_ns
+                self._ros_offset_ns = stamp_ns - anchor_us * 1000
+        return 0 if jumped_back else res.wraps
+
+    def _confirm_reanchor(self, t_us: int, stamp_ns: int) -> None:
+        """The packet after a re-anchor: where the old offset fits its stamp better (the jump was
+        a few garbage words, and the time came back), go back to it."""
+        old, self._offset_before_reset = self._offset_before_reset, None
+        assert old is not None and self._ros_offset_ns is not None
+        if abs(t_us * 1000 + old - stamp_ns) < abs(t_us * 1000 + self._ros_offset_ns - stamp_ns):
+            self._ros_offset_ns = old
 
     def _decode_legacy(self, msg: object) -> np.ndarray:
         self._check_kind("legacy")

@@ -4,7 +4,8 @@ The one evt3 decoder of the project: Prophesee RAW files (`emotive_core.recordin
 `EventPacket`s (`msg_adapters.evt3`, the same module under its message-side name) both decode
 through it. No ROS and no message logic here.
 
-The stream is 16-bit little-endian words, type in bits 15..12. Decoding follows ros-event-camera/event_camera_codecs
+The stream is 16-bit little-endian words, type in bits 15..12. Decoding follows
+ros-event-camera/event_camera_codecs
 (`evt3_decoder.h`): nothing is emitted until a TIME_HIGH followed by a TIME_LOW has been
 seen; TIME_LOW and TIME_HIGH update the time of the events that follow them; the event
 time is `(time_high << 12) | time_low` microseconds, plus `2^24` us for each wrap of the
