@@ -1,4 +1,5 @@
-"""`emotive-bag convert {dsec,carla} SEQ_DIR OUT`: a dataset sequence -> rosbag2 mcap bag.
+"""`emotive-bag convert {dsec,carla,events} SEQ_DIR OUT`: a dataset sequence -> rosbag2 mcap bag
+(`events FILE`: an event recording file, see `recording_convert`).
 
 The bag holds what a driver would record plus the ground truth:
 
@@ -120,7 +121,7 @@ class SourceSequence:
 
     name: str
     sensor_size: tuple[int, int]  # (H, W)
-    K: np.ndarray  # float64 [3, 3]
+    K: np.ndarray | None  # float64 [3, 3]; None: no CameraInfo written (recording files)
     t_begin_us: int
     t_end_us: int
     events: Callable[[int, int], np.ndarray]  # (t0, t1) -> sorted EVENT_DTYPE in [t0, t1)
@@ -319,7 +320,7 @@ def write_bag(
             aux.append(((t0 + dt) * 1000, 3 * i + 1, "flow", i))
             aux.append(((t0 + dt) * 1000, 3 * i + 2, "motion_in_depth", i))
     n_info = (source.t_end_us - source.t_begin_us - 1) // opts.camera_info_period_us + 1
-    for j in range(max(n_info, 1)):
+    for j in range(max(n_info, 1) if source.K is not None else 0):
         aux.append(((source.t_begin_us + j * opts.camera_info_period_us) * 1000, -1 - j, "camera_info", j))
     heapq.heapify(aux)
     counted: set[int] = set()
@@ -416,11 +417,16 @@ def convert_dsec(
 def add_convert(sub: argparse._SubParsersAction) -> None:
     """The `convert` subcommand of `emotive-bag`."""
     p = sub.add_parser(
-        "convert", help="convert a DSEC or CarlaEvent3D sequence to an mcap rosbag2 (events + GT)"
+        "convert",
+        help="convert a DSEC or CarlaEvent3D sequence (events + GT), or an event recording file "
+        "(events), to an mcap rosbag2",
     )
-    p.add_argument("dataset", choices=("dsec", "carla"), help="layout of SEQ_DIR")
+    p.add_argument("dataset", choices=("dsec", "carla", "events"), help="layout of SEQ_DIR")
     p.add_argument(
-        "seq_dir", type=Path, help="sequence folder (DSEC sequence, or ROOT/<seq> of CarlaEvent3D)"
+        "seq_dir",
+        type=Path,
+        help="sequence folder (DSEC sequence, or ROOT/<seq> of CarlaEvent3D), or the recording FILE "
+        "(events: Prophesee RAW / DAT, AEDAT 4 / 2, .es, .txt, .h5 / .npz / .npy, .mat)",
     )
     p.add_argument("out", type=Path, help="output rosbag2 folder (mcap)")
     p.add_argument(
@@ -439,6 +445,9 @@ def add_convert(sub: argparse._SubParsersAction) -> None:
         "--gt-prefix", default=DEFAULT_GT_PREFIX, help="GT topics: PREFIX/flow, /motion_in_depth, /depth"
     )
     p.add_argument("--frame-id", default="event_camera")
+    p.add_argument(
+        "--sensor-size", default=None, metavar="HxW", help="events: sensor size where the file has none"
+    )
     p.add_argument("--force", action="store_true", help="overwrite an existing output bag")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_convert)
@@ -459,6 +468,17 @@ def run_convert(args: argparse.Namespace) -> int:
             args.out,
             opts,
             rectify=args.rectify,
+            force=args.force,
+            progress=not args.no_progress,
+        )
+    elif args.dataset == "events":
+        from emotive_ros.recording_convert import convert_events, sensor_size_arg
+
+        s = convert_events(
+            args.seq_dir,
+            args.out,
+            opts,
+            sensor_size=sensor_size_arg(args.sensor_size),
             force=args.force,
             progress=not args.no_progress,
         )

@@ -30,13 +30,18 @@ class ExportError(EmotiveError):
 
 # ---------------------------------------------------------------- info
 def add_info(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("info", help="list the topics of a bag (type, message count)")
-    p.add_argument("bag", type=Path, help="ROS 1 .bag file or rosbag2 folder (sqlite3 / mcap)")
+    p = sub.add_parser("info", help="list the topics of a bag (type, message count), or sum up an event file")
+    p.add_argument("bag", type=Path, help="ROS 1 .bag, rosbag2 folder (sqlite3 / mcap) or event file")
+    p.add_argument("--sensor-size", default=None, metavar="HxW", help="event file without a sensor size")
     p.set_defaults(func=run_info)
 
 
 def run_info(args: argparse.Namespace) -> int:
+    from emotive_ros.recording_convert import is_recording, run_info_recording, sensor_size_arg
     from msg_adapters.bags import list_topics
+
+    if is_recording(args.bag):
+        return run_info_recording(args.bag, sensor_size_arg(args.sensor_size))
 
     topics = list_topics(args.bag)
     width = max([len(t.name) for t in topics] + [5])
@@ -53,9 +58,10 @@ def add_export_events(sub: argparse._SubParsersAction) -> None:
         "export-events",
         help="decode every packet of an event topic and write x, y, t, p to .npz or .h5 (DSEC layout)",
     )
-    p.add_argument("bag", type=Path, help="ROS 1 .bag file or rosbag2 folder (sqlite3 / mcap)")
+    p.add_argument("bag", type=Path, help="ROS 1 .bag, rosbag2 folder (sqlite3 / mcap) or event file")
     p.add_argument("out", type=Path, help="output file: .npz (x, y, t, p) or .h5 (DSEC events.h5 layout)")
     p.add_argument("--topic", default=None, help="event topic (default: the only event topic in the bag)")
+    p.add_argument("--sensor-size", default=None, metavar="HxW", help="event file without a sensor size")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_export_events)
@@ -155,6 +161,10 @@ def export_events(
 
 
 def run_export_events(args: argparse.Namespace) -> int:
+    from emotive_ros.recording_convert import is_recording, run_export_recording
+
+    if is_recording(args.bag):
+        return run_export_recording(args)
     s = export_events(args.bag, args.out, topic=args.topic, force=args.force, progress=not args.no_progress)
     span = (s["t_last_us"] - s["t_first_us"]) / 1e6 if s["events"] else 0.0  # type: ignore[operator]
     size = s["sensor_size"]

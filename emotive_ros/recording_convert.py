@@ -1,0 +1,192 @@
+"""Event recording files (`emotive_core.recordings`) for `emotive-bag`: `convert events FILE OUT`,
+`export-events FILE OUT`, `info FILE`.
+
+`convert events` writes the same mcap bag as `convert carla` / `convert dsec`
+(`bag_convert.write_bag`): evt3 `EventPacket`s of `packet_us` of sensor time, stamp (ns) =
+event time (us) x 1000, no ground truth, and no CameraInfo (a recording file carries no
+intrinsics: the node then uses its nominal pinhole). The file is read twice, in chunks: once
+for its time span, once to write (bounded memory).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from emotive_core.events import EVENT_DTYPE
+from emotive_core.recordings import Recording, open_recording, parse_sensor_size
+
+__all__ = [
+    "BAG_SUFFIXES",
+    "convert_events",
+    "export_recording",
+    "is_recording",
+    "recording_info",
+    "recording_source",
+    "run_info_recording",
+]
+
+#: what `emotive-bag` takes for a bag (anything else that is a file is a recording)
+BAG_SUFFIXES = (".bag", ".mcap", ".db3")
+
+
+def is_recording(path: Path) -> bool:
+    """True for an event recording file (not a ROS bag file or rosbag2 folder)."""
+    return path.is_file() and path.suffix.lower() not in BAG_SUFFIXES
+
+
+def sensor_size_arg(text: str | None) -> tuple[int, int] | None:
+    """`--sensor-size HxW` -> (H, W), or None."""
+    return None if text is None else parse_sensor_size(text)
+
+
+def scan(rec: Recording, progress: bool = False) -> dict[str, object]:
+    """One pass over the recording: events, ON events, first / last time (us)."""
+    from tqdm import tqdm
+
+    n = on = 0
+    t_first = t_last = None
+    with tqdm(
+        unit="ev", unit_scale=True, desc=f"scan {rec.path.name}", disable=not progress, file=sys.stderr
+    ) as bar:
+        for c in rec.chunks():
+            if t_first is None:
+                t_first = int(c["t"][0])
+            t_last = int(c["t"][-1])
+            n += c.size
+            on += int(np.count_nonzero(c["p"]))
+            bar.update(c.size)
+    return {"events": n, "on": on, "t_first_us": t_first, "t_last_us": t_last}
+
+
+class _SequentialSlicer:
+    """`(t0, t1) -> events in [t0, t1)` over a recording's chunks, for ascending, adjacent calls."""
+
+    def __init__(self, rec: Recording) -> None:
+        self._chunks: Iterator[np.ndarray] = rec.chunks()
+        self._buf = np.empty(0, dtype=EVENT_DTYPE)
+        self._done = False
+
+    def __call__(self, t0: int, t1: int) -> np.ndarray:
+        while not self._done and (self._buf.size == 0 or int(self._buf["t"][-1]) < t1):
+            nxt = next(self._chunks, None)
+            if nxt is None:
+                self._done = True
+            else:
+                self._buf = np.concatenate((self._buf, nxt))
+        t = self._buf["t"]
+        a = int(np.searchsorted(t, t0, side="left"))
+        b = int(np.searchsorted(t, t1, side="left"))
+        out, self._buf = self._buf[a:b], self._buf[b:]
+        return out
+
+
+def recording_source(path: Path, sensor_size: tuple[int, int] | None = None, *, progress: bool = False):  # noqa: ANN201
+    """A `bag_convert.SourceSequence` over a recording file (no GT windows, no intrinsics)."""
+    from emotive_ros.bag_convert import ConvertError, SourceSequence
+
+    rec = open_recording(path, sensor_size)
+    s = scan(rec, progress)
+    if not s["events"]:
+        raise ConvertError(f"{path}: the recording holds no events")
+    return SourceSequence(
+        name=path.name,
+        sensor_size=rec.sensor_size,
+        K=None,
+        t_begin_us=int(s["t_first_us"]),  # type: ignore[arg-type]
+        t_end_us=int(s["t_last_us"]) + 1,  # type: ignore[arg-type]
+        events=_SequentialSlicer(rec),
+        windows=[],
+        load_gt=lambda i: None,  # type: ignore[arg-type,return-value]
+    )
+
+
+def convert_events(
+    path: Path,
+    out: Path,
+    options=None,  # noqa: ANN001 - bag_convert.ConvertOptions
+    *,
+    sensor_size: tuple[int, int] | None = None,
+    force: bool = False,
+    progress: bool = True,
+):  # noqa: ANN201 - bag_convert.ConvertSummary
+    """`convert events FILE OUT`: a recording file -> mcap bag of EventPackets."""
+    from emotive_ros.bag_convert import write_bag
+
+    return write_bag(
+        recording_source(Path(path), sensor_size, progress=progress),
+        out,
+        options,
+        force=force,
+        progress=progress,
+    )
+
+
+def recording_info(
+    path: Path, sensor_size: tuple[int, int] | None = None, progress: bool = False
+) -> dict[str, object]:
+    """Format, sensor size and event statistics of a recording file."""
+    rec = open_recording(path, sensor_size)
+    s = scan(rec, progress)
+    return {"path": str(path), "format": rec.format, "sensor_size": rec.sensor_size, **s}
+
+
+def run_info_recording(path: Path, sensor_size: tuple[int, int] | None) -> int:
+    """`emotive-bag info FILE` for a recording file."""
+    s = recording_info(path, sensor_size, progress=True)
+    h, w = s["sensor_size"]  # type: ignore[misc]
+    n = int(s["events"])  # type: ignore[arg-type]
+    print(f"file       {s['path']}")
+    print(f"format     {s['format']}")
+    print(f"sensor     {w}x{h} (width x height)")
+    if n:
+        span = (int(s["t_last_us"]) - int(s["t_first_us"])) / 1e6  # type: ignore[arg-type]
+        on = int(s["on"])  # type: ignore[arg-type]
+        print(f"events     {n} ({on} ON, {n - on} OFF, {100 * on / n:.1f} % ON)")
+        print(f"time       {s['t_first_us']} .. {s['t_last_us']} us ({span:.6f} s)")
+    else:
+        print("events     0")
+    return 0
+
+
+def export_recording(
+    path: Path, out: Path, *, sensor_size: tuple[int, int] | None = None, force: bool = False
+) -> dict[str, object]:
+    """`export-events FILE OUT` for a recording file (.npz / .h5, as for a bag); returns a summary."""
+    from emotive_ros.bag_tool import EXPORT_SUFFIXES, ExportError, write_events_h5, write_events_npz
+
+    suffix = out.suffix.lower()
+    if suffix not in EXPORT_SUFFIXES:
+        raise ExportError(f"output {out}: unknown suffix {out.suffix!r} (use {', '.join(EXPORT_SUFFIXES)})")
+    if out.exists() and not force:
+        raise ExportError(f"output {out} exists; refusing to overwrite it (pass --force)")
+    rec = open_recording(path, sensor_size)
+    parts = list(rec.chunks())
+    events = np.concatenate(parts) if parts else np.empty(0, dtype=EVENT_DTYPE)
+    size = rec.sensor_size
+    (write_events_npz if suffix == ".npz" else write_events_h5)(out, events, size, overwrite=force)
+    t = events["t"]
+    return {
+        "format": rec.format,
+        "sensor_size": size,
+        "events": int(events.size),
+        "on": int(np.count_nonzero(events["p"] == 1)),
+        "t_first_us": int(t[0]) if t.size else None,
+        "t_last_us": int(t[-1]) if t.size else None,
+        "out": str(out),
+    }
+
+
+def run_export_recording(args: argparse.Namespace) -> int:
+    """`emotive-bag export-events FILE OUT` for a recording file."""
+    s = export_recording(args.bag, args.out, sensor_size=sensor_size_arg(args.sensor_size), force=args.force)
+    h, w = s["sensor_size"]  # type: ignore[misc]
+    print(f"file       {args.bag} [{s['format']}]")
+    print(f"sensor     {w}x{h} (width x height)")
+    print(f"events     {s['events']} ({s['on']} ON)")
+    print(f"wrote      {s['out']}")
+    return 0
