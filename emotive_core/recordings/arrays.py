@@ -128,6 +128,8 @@ class NpzRecording(Recording):
                 if missing:
                     raise RecordingFormatError(f"{path}: npz lacks arrays {missing} (needs x, y, t, p)")
                 s = z["sensor_size"] if "sensor_size" in z.files else None
+        except RecordingFormatError:
+            raise
         except (zipfile.BadZipFile, EOFError, ValueError) as err:
             raise TruncatedRecordingError(f"{path}: not a complete npz file ({err})") from None
         found = (int(s[0]), int(s[1])) if s is not None and s.size == 2 and int(s.min()) > 0 else None

@@ -105,8 +105,9 @@ class Recording:
         self.sensor_size = check_size(sensor_size, str(self.path))
 
     def __repr__(self) -> str:
-        h, w = self.sensor_size
-        return f"{type(self).__name__}({str(self.path)!r}, format={self.format!r}, sensor_size=({h}, {w}))"
+        size = getattr(self, "sensor_size", None)
+        path = str(getattr(self, "path", ""))
+        return f"{type(self).__name__}({path!r}, format={self.format!r}, sensor_size={size})"
 
     def _parts(self) -> Iterator[np.ndarray]:  # pragma: no cover - abstract
         raise NotImplementedError

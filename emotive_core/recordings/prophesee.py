@@ -6,7 +6,9 @@ Both start with ASCII header lines beginning with `%`. RAW: `% format EVT3;heigh
 
 Conventions:
 - RAW: time is the sensor's microsecond counter; EVT 3.0 through the project's word decoder
-  (`evt3_words`, 24-bit counter unrolled), EVT 2.0 / 2.1 through `faery` (34-bit time);
+  (`evt3_words`, 24-bit counter unrolled), EVT 2.0 / 2.1 by `_decode_evt2` (34-bit time;
+  faery 0.7.1 refuses the `% format EVT21` header Metavision writes); events before the
+  first TIME_HIGH have no time and are skipped;
   polarity 1 = ON (CD_ON / EVT_POS), as written by the sensor.
 - DAT: `uint32` t (us, unrolled where it wraps), `uint32` x bits 0-13, y bits 14-27,
   p bits 28-31 (1 = ON; any non-zero value is ON).
@@ -126,7 +128,7 @@ class RawRecording(Recording):
         if self.version == "evt3":
             yield from self._evt3_parts()
         else:
-            yield from self._faery_parts()
+            yield from self._evt2_parts()
 
     def _evt3_parts(self) -> Iterator[np.ndarray]:
         from emotive_core.recordings.evt3_words import Evt3State, decode_evt3
@@ -141,20 +143,46 @@ class RawRecording(Recording):
                 if res.events.size:
                     yield res.events
 
-    def _faery_parts(self) -> Iterator[np.ndarray]:
-        import faery
-
+    def _evt2_parts(self) -> Iterator[np.ndarray]:
         h, w = self.sensor_size
-        try:
-            with faery.evt.Decoder(self.path, (w, h), self.version) as decoder:
-                for packet in decoder:
-                    ev = packet.get("events")
-                    if ev is not None and len(ev):
-                        yield build_chunk(ev["x"], ev["y"], ev["t"].astype(np.int64), ev["on"])
-        except RecordingFormatError:
-            raise
-        except Exception as err:  # noqa: BLE001 - faery raises plain Exceptions for bad streams
-            raise RecordingFormatError(f"{self.path}: {self.version} stream does not decode: {err}") from None
+        wide = self.version == "evt2.1"
+        dtype = "<u8" if wide else "<u4"
+        high = -1  # last TIME_HIGH (t >> 6); -1: none yet, events before it have no time
+        with open(self.path, "rb") as f:
+            f.seek(self._offset)
+            while block := f.read(_RAW_BLOCK // (4 if wide else 1)):
+                words = np.frombuffer(block, dtype=dtype).astype(np.uint64)
+                ev, high = _decode_evt2(words, high, wide)
+                if ev.size:
+                    yield ev
+
+
+def _decode_evt2(words: np.ndarray, high: int, wide: bool) -> tuple[np.ndarray, int]:
+    """EVT 2.0 (uint32 words) / EVT 2.1 (uint64 words) -> events, and the last TIME_HIGH.
+
+    EVT 2.0: type bits 31-28 (0 CD_OFF, 1 CD_ON, 8 TIME_HIGH = t >> 6 in bits 27-0), CD: t & 63
+    in bits 27-22, x 21-11, y 10-0. EVT 2.1: the same in bits 63-32, plus for CD a 32-bit mask
+    (bits 31-0) of the pixels x + i, x aligned on 32. Other types (triggers, others) are skipped.
+    """
+    top = words >> np.uint64(32) if wide else words
+    code = (top >> np.uint64(28)).astype(np.int64)
+    is_th = code == 8
+    pos = np.flatnonzero(is_th)
+    th = (top[pos] & np.uint64(0x0FFFFFFF)).astype(np.int64)
+    idx = np.maximum.accumulate(np.where(is_th, np.arange(words.size), -1)) if words.size else pos
+    cur = np.where(idx >= 0, np.concatenate(([high], th))[np.searchsorted(pos, idx, side="right")], high)
+    cd = ((code == 0) | (code == 1)) & (cur >= 0)
+    t = (cur[cd] << 6) | ((top[cd] >> np.uint64(22)) & np.uint64(63)).astype(np.int64)
+    x = ((top[cd] >> np.uint64(11)) & np.uint64(0x7FF)).astype(np.int64)
+    y = (top[cd] & np.uint64(0x7FF)).astype(np.int64)
+    p = code[cd].astype(np.int8)
+    if wide:
+        mask = (words[cd] & np.uint64(0xFFFFFFFF)).astype("<u4")
+        bits = np.unpackbits(mask.view(np.uint8).reshape(-1, 4), axis=1, bitorder="little")
+        row, bit = np.nonzero(bits)  # word order, then increasing x
+        x, y, t, p = x[row] + bit, y[row], t[row], p[row]
+    new_high = int(th[-1]) if th.size else high
+    return build_chunk(x, y, t, p), new_high
 
 
 class DatRecording(Recording):
