@@ -39,6 +39,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from emotive_core.errors import EmotiveError
+from msg_adapters.events import SensorSizeError
 from emotive_ros.pipeline import (
     Job,
     LoadedModel,
@@ -60,6 +61,9 @@ EVENT_QOS = QoSProfile(
 OUTPUT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=2)
 #: CameraInfo / depth inputs: accept reliable and best-effort publishers alike.
 AUX_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=5)
+
+#: The diagnostics WARN level reflects drops / errors / bad packets of this many recent seconds.
+RECENT_S = 10.0
 
 OUTPUT_TOPICS = ("flow", "motion_in_depth", "scene_flow", "flow_vis", "mid_vis")
 
@@ -159,6 +163,8 @@ class _Counters:
     no_subscriber: int = 0  # windows not processed: nobody subscribed to any output
     published: int = 0
     errors: int = 0
+    bad_packets: int = 0  # event messages dropped because they failed to decode or window
+    last_error: str = ""
     latency_last_s: float = 0.0  # last window event received -> outputs published
     latency_total_s: float = 0.0
 
@@ -213,6 +219,8 @@ class EmotiveNode(Node):
         self._busy = False
         self._warned: set[str] = set()
         self._diag_prev = (time.monotonic(), 0)
+        # (monotonic s, windows dropped, errors) at each diagnostics tick: WARN looks at the recent past
+        self._diag_history: deque[tuple[float, int, int, int]] = deque()
 
         self._pubs = {name: self._make_output(name) for name in OUTPUT_TOPICS}
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -339,9 +347,8 @@ class EmotiveNode(Node):
         try:
             with self._feed_lock:
                 jobs = self.pipeline.feed(msg)
-        except EmotiveError as err:
-            self.counters.errors += 1
-            self._warn_once(f"feed:{type(err).__name__}", f"bad event message skipped: {err}")
+        except Exception as err:  # any failure of one message drops that message, never the node
+            self._bad_packet(err)
             return
         if self.pipeline.windower.stats.resets != resets:
             for r in list(self.pipeline.windower.resets)[-(self.pipeline.windower.stats.resets - resets) :]:
@@ -364,6 +371,17 @@ class EmotiveNode(Node):
                 self._queue.append((job, received))
                 self.counters.queued += 1
             self._cond.notify()
+
+    def _bad_packet(self, err: Exception) -> None:
+        """Count a dropped event message and remember why (diagnostics `bad_packets`, `last_error`)."""
+        self.counters.bad_packets += 1
+        self.counters.last_error = f"{type(err).__name__}: {err}"
+        if isinstance(err, SensorSizeError) and "changed" in str(err):
+            self.get_logger().warning(
+                f"event sensor size changed, packet dropped: {err}", throttle_duration_sec=10.0
+            )
+            return
+        self._warn_once(f"feed:{type(err).__name__}", f"bad event message skipped: {err}")
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         K = np.asarray(msg.k, dtype=np.float64).reshape(3, 3)
@@ -489,14 +507,24 @@ class EmotiveNode(Node):
             "late_events_dropped": str(ws.late_dropped),
             "overflow_events_dropped": str(ws.overflow_dropped),
             "errors": str(c.errors),
+            "bad_packets": str(c.bad_packets + int(getattr(dstats, "bad_packets", 0))),
+            "seq_resets": str(int(getattr(dstats, "seq_resets", 0))),
+            # sensor-time resets seen by the evt3 decoder (0 until the decoder counts them)
+            "sensor_time_resets": str(int(getattr(dstats, "time_resets", 0))),
+            "last_error": c.last_error or str(getattr(dstats, "last_error", None) or ""),
         }
         level, message = DiagnosticStatus.OK, "running"
+        recent = self._recent(now, int(values["bad_packets"]))
         if not self.event_type:
             level, message = DiagnosticStatus.WARN, "waiting for the event topic"
         elif self.random_init:
             level, message = DiagnosticStatus.WARN, "randomly initialised model"
-        elif c.dropped or c.errors:
-            level, message = DiagnosticStatus.WARN, f"{c.dropped} windows dropped, {c.errors} errors"
+        elif any(recent):
+            level = DiagnosticStatus.WARN
+            message = (
+                f"in the last {RECENT_S:.0f} s: {recent[0]} windows dropped, {recent[1]} errors, "
+                f"{recent[2]} bad packets"
+            )
         return DiagnosticStatus(
             level=level,
             name=f"{self.get_name()}: pipeline",
@@ -504,6 +532,19 @@ class EmotiveNode(Node):
             hardware_id=self._p("event_topic"),
             values=[KeyValue(key=k, value=v) for k, v in values.items()],
         )
+
+    def _recent(self, now: float, bad_packets: int) -> tuple[int, int, int]:
+        """(windows dropped, errors, bad packets) over the last RECENT_S seconds (monotonic `now`).
+
+        The baseline is the newest snapshot at least RECENT_S old (zeros while the node is younger).
+        """
+        c = self.counters
+        hist = self._diag_history
+        while len(hist) > 1 and hist[1][0] <= now - RECENT_S:
+            hist.popleft()
+        base = hist[0][1:] if hist and hist[0][0] <= now - RECENT_S else (0, 0, 0)
+        hist.append((now, c.dropped, c.errors, bad_packets))
+        return c.dropped - base[0], c.errors - base[1], bad_packets - base[2]
 
     def _publish_diagnostics(self) -> None:
         msg = DiagnosticArray(status=[self.diagnostics()])

@@ -183,6 +183,7 @@ class PacketDecoder:
         )
 
     def _decode_packet(self, msg: object) -> np.ndarray:
+        self._count_seq(msg)  # first: a packet rejected below is not also counted as a seq gap
         encoding = str(msg.encoding)  # type: ignore[attr-defined]
         if encoding not in SUPPORTED_ENCODINGS:
             raise UnsupportedEncodingError(
@@ -197,7 +198,6 @@ class PacketDecoder:
         height, width = self._check_size(msg)
         stamp_ns = stamp_to_ns(msg.header.stamp)  # type: ignore[attr-defined]
         time_base = int(msg.time_base)  # type: ignore[attr-defined]
-        self._count_seq(msg)
         st = self.stats
         st.packets += 1
         try:

@@ -72,7 +72,12 @@ def decode_mono(buf: object, time_base_ns: int, *, width: int, height: int) -> M
     events = np.empty(n_in, dtype=EVENT_DTYPE)
     events["x"] = x
     events["y"] = y
-    events["t"] = (int(time_base_ns) + (w & np.uint64(_OFFSET_MAX)).astype(np.int64)) // 1000
+    base = int(time_base_ns)
+    if not 0 <= base < 1 << 64:
+        raise MonoFormatError(f"mono: time_base {base} ns is not a uint64")
+    # split the base so that no intermediate leaves int64 (time_base may be up to 2^64 - 1 ns)
+    off = (w & np.uint64(_OFFSET_MAX)).astype(np.int64) + base % 1000
+    events["t"] = base // 1000 + off // 1000
     events["p"] = (w >> np.uint64(63)).astype(np.int8)
     return MonoDecodeResult(events=events, out_of_range=int(out_of_range))
 

@@ -1,0 +1,130 @@
+"""Issue 15 (node half): one bad message never stops the node; honest /diagnostics.
+
+The node's event callback is called directly (no DDS traffic needed); messages are rclpy
+EventPackets built with the package's own encoders.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+
+from emotive_core.events import EVENT_DTYPE
+from emotive_ros.pipeline import MeanDisplacementPredictor
+
+pytestmark = pytest.mark.ros
+
+H, W = 32, 40
+OK, WARN = b"\x00", b"\x01"  # diagnostic_msgs DiagnosticStatus levels (byte fields in rclpy)
+
+
+def mono_packet(k: int, *, time_base: int | None = None, seq: int | None = None, size: tuple = (H, W)) -> Any:
+    from event_camera_msgs.msg import EventPacket
+
+    from msg_adapters.images import header
+    from msg_adapters.mono import encode_mono
+
+    ev = np.zeros(H, EVENT_DTYPE)
+    ev["t"] = 1_000_000 + k * 1000 + np.arange(H)
+    ev["x"] = 5
+    ev["y"] = np.arange(H)
+    data, base = encode_mono(ev)
+    return EventPacket(
+        header=header(10**18 + k * 10**6, "cam"),
+        height=size[0],
+        width=size[1],
+        seq=k if seq is None else seq,
+        time_base=base if time_base is None else time_base,
+        encoding="mono",
+        is_bigendian=False,
+        events=np.asarray(data, np.uint8).tobytes(),
+    )
+
+
+@pytest.fixture
+def node(ros_context: Any) -> Iterator[Any]:
+    from rclpy.parameter import Parameter
+
+    from emotive_ros.node import EmotiveNode
+
+    n = EmotiveNode(
+        predictor=MeanDisplacementPredictor(),
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("window_ms", value=10),
+            Parameter("event_type", value="event_camera_msgs/msg/EventPacket"),
+        ],
+    )
+    try:
+        yield n
+    finally:
+        n.destroy_node()
+
+
+def diag(node: Any) -> dict[str, str]:
+    return {kv.key: kv.value for kv in node.diagnostics().values}
+
+
+def test_mono_time_base_2_63_keeps_node_alive(node: Any) -> None:
+    """A mono packet with time_base >= 2^63 raised OverflowError out of the callback (node exit)."""
+    node._on_events(mono_packet(0))
+    node._on_events(mono_packet(1, time_base=1 << 63))
+    node._on_events(mono_packet(2, time_base=(1 << 64) - 1))
+    node._on_events(mono_packet(3))
+    assert node.pipeline.windower.stats.events_in >= 2 * H  # the good packets still arrive
+
+
+def test_any_exception_from_one_message_is_dropped_and_counted(node: Any) -> None:
+    class Boom:
+        sensor_size = (H, W)
+        stats = None
+
+        def decode(self, msg: Any) -> np.ndarray:
+            raise RuntimeError("decoder bug")
+
+    node.pipeline.decoder = Boom()
+    node._on_events(mono_packet(0))  # must not raise
+    node._on_events(mono_packet(1))
+    values = diag(node)
+    assert values["bad_packets"] == "2"
+    assert values["last_error"] == "RuntimeError: decoder bug"
+    assert node.diagnostics().level == WARN  # bad packets in the recent past
+
+
+def test_diagnostics_have_bad_packets_seq_resets_last_error(node: Any) -> None:
+    node._on_events(mono_packet(0, seq=5))
+    node._on_events(mono_packet(1, seq=6))
+    node._on_events(mono_packet(2, seq=1))  # a driver restart
+    values = diag(node)
+    assert values["seq_resets"] == "1"
+    assert values["bad_packets"] == "0" and values["last_error"] == ""
+    assert "sensor_time_resets" in values
+
+
+def test_rejected_packet_is_not_also_a_seq_gap(node: Any) -> None:
+    node._on_events(mono_packet(0, seq=0))
+    node._on_events(mono_packet(1, seq=1, size=(H + 1, W)))  # sensor size changed: rejected
+    node._on_events(mono_packet(2, seq=2))
+    values = diag(node)
+    assert values["bad_packets"] == "1"
+    assert "sensor size changed" in values["last_error"]
+    assert values["seq_gaps"] == "0"
+
+
+def test_diagnostics_warn_reflects_recent_past_not_a_counter(node: Any, monkeypatch: Any) -> None:
+    import emotive_ros.node as node_mod
+
+    clock = [1000.0]
+    monkeypatch.setattr(node_mod.time, "monotonic", lambda: clock[0])
+    node.counters.dropped = 3
+    assert node.diagnostics().level == WARN  # drops just happened
+    for _ in range(12):  # 12 s later with no new drops: OK again
+        clock[0] += 1.0
+        status = node.diagnostics()
+    assert status.level == OK, status.message
+    node.counters.dropped = 4
+    clock[0] += 1.0
+    assert node.diagnostics().level == WARN
