@@ -394,11 +394,20 @@ def process_bag(
 
     from emotive_ros.pipeline import Pipeline, PipelineConfig, load_predictor
     from msg_adapters import images, pointcloud
-    from msg_adapters.bags import BagError, find_event_topic, list_topics, open_bag, write_mcap
+    from msg_adapters.bags import (
+        BagError,
+        deserialize_message,
+        find_event_topic,
+        list_topics,
+        open_bag,
+        read_raw,
+        write_mcap,
+    )
 
     opts = options or ProcessOptions()
     cfg = config or PipelineConfig()
     out = Path(out)
+    check_output_apart(inp, out)
     if out.exists() and not force:
         raise ProcessError(f"{out} exists; refusing to overwrite it (pass --force)")
     json_path, md_path = report_paths(out)
@@ -451,15 +460,18 @@ def process_bag(
         conns = [c for c in reader.connections if c.topic in wanted]
         total = sum(int(c.msgcount) for c in conns)
         bar = tqdm(total=total, unit="msg", desc="process", disable=not progress, file=sys.stderr)
-        for k, (conn, _t, raw) in enumerate(reader.messages(connections=conns)):
+        for k, (conn, _t, raw) in enumerate(read_raw(reader, conns)):
             bar.update(1)
-            try:
-                msg = reader.deserialize(raw, conn.msgtype)
-            except Exception as err:  # rosbags' own error classes
-                raise BagError(
-                    f"topic {conn.topic}: message {k} ({conn.msgtype}) cannot be deserialised: {err}"
-                ) from None
             topic = conn.topic
+            try:
+                msg = deserialize_message(reader, raw, conn)
+            except BagError as err:
+                if topic != ev.name:
+                    raise
+                summary.messages += 1
+                summary.bad_messages += 1
+                warn_once("deserialise", f"event message {k} skipped: {err}")
+                continue
             if topic in gt_kind:
                 kind = gt_kind[topic]
                 arr = images.image_to_flow(msg) if kind == "flow" else images.image_to_numpy(msg)
@@ -484,9 +496,10 @@ def process_bag(
             summary.messages += 1
             try:
                 jobs = pipe.feed(msg)
-            except EmotiveError as err:  # the node skips such a message too
+            except Exception as err:  # any failure of one message drops it, as in the node
                 summary.bad_messages += 1
-                warn_once(f"feed:{type(err).__name__}", f"bad event message skipped: {err}")
+                name = type(err).__name__
+                warn_once(f"feed:{name}", f"bad event message skipped: {name}: {err}")
                 continue
             for job in jobs:
                 res = pipe.process(job)
@@ -503,6 +516,7 @@ def process_bag(
                         job.K,
                     )
         bar.close()
+        check_bad_fraction(summary.messages, summary.bad_messages + _decoder_bad(pipe), ev.name)
     summary.outputs = {t: summary.windows for t in out_topics.values()}
     summary.decoder = pipe.decoder.stats.summary() if hasattr(pipe.decoder, "stats") else ""
     summary.time_resets = pipe.windower.stats.resets
@@ -521,6 +535,31 @@ def process_bag(
         write_report(rep, json_path, md_path, overwrite=True)
         summary.report, summary.report_json, summary.report_md = rep, json_path, md_path
     return summary
+
+
+#: More than this fraction of undecodable event messages makes a run fail (section: none; a
+#: stream that is mostly garbage gives no usable output, a few bad packets are normal).
+MAX_BAD_FRACTION = 0.5
+
+
+def _decoder_bad(pipe: Any) -> int:
+    return int(getattr(getattr(pipe.decoder, "stats", None), "bad_packets", 0))
+
+
+def check_bad_fraction(messages: int, bad: int, topic: str) -> None:
+    """ProcessError when more than MAX_BAD_FRACTION of the event messages failed."""
+    if messages and bad > MAX_BAD_FRACTION * messages:
+        raise ProcessError(
+            f"{bad} of {messages} event messages on {topic} could not be deserialised or decoded; "
+            "the bag's message definitions or payloads do not match its event type"
+        )
+
+
+def check_output_apart(inp: str | Path, out: str | Path) -> None:
+    """ProcessError when `out` is `inp`, inside it, or contains it (--force would delete the input)."""
+    a, b = Path(inp).resolve(), Path(out).resolve()
+    if a == b or a in b.parents or b in a.parents:
+        raise ProcessError(f"output {out} is the input {inp} or overlaps it; pick another output path")
 
 
 def images_stamp(msg: Any) -> int:

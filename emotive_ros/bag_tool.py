@@ -9,6 +9,7 @@ it to `SUBCOMMANDS`. Typed errors (EmotiveError) print one line and exit with co
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -209,15 +210,37 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM / SIGHUP, raised like Ctrl-C so that partial outputs are removed on the way out."""
+
+
+def _on_signal(signum: int, _frame: object) -> None:
+    raise Terminated(signal.Signals(signum).name)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Console entry point `emotive-bag`."""
+    """Console entry point `emotive-bag`.
+
+    Typed errors and FileExistsError: one line, exit 2. Other OSError (disk full, read-only,
+    permissions): one line, exit 1. Ctrl-C / SIGTERM / SIGHUP: partial outputs removed, one
+    line, exit 128 + signal number.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _on_signal)
     try:
         return int(args.func(args))
     except (EmotiveError, FileExistsError) as err:
         print(f"emotive-bag {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:
+        print(f"emotive-bag {args.command}: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt as err:
+        name = str(err) if isinstance(err, Terminated) else "SIGINT"
+        print(f"emotive-bag {args.command}: interrupted ({name}); partial outputs removed", file=sys.stderr)
+        return 128 + int(getattr(signal, name))
 
 
 if __name__ == "__main__":

@@ -39,7 +39,6 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from emotive_core.errors import EmotiveError
-from msg_adapters.events import SensorSizeError
 from emotive_ros.pipeline import (
     Job,
     LoadedModel,
@@ -49,6 +48,7 @@ from emotive_ros.pipeline import (
     WindowOutput,
     load_predictor,
 )
+from msg_adapters.events import SensorSizeError
 
 #: Event input: what the drivers publish (best effort, volatile, deep).
 EVENT_QOS = QoSProfile(

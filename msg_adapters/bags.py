@@ -9,8 +9,6 @@ error; it refuses an existing target unless `overwrite=True`.
 from __future__ import annotations
 
 import os
-import shutil
-import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -62,14 +60,70 @@ class BagMessage:
     msg: Any
 
 
+_MAGIC = {b"\x89MCAP": "mcap", b"SQLite format 3\x00": "sqlite3"}
+_SUFFIX = {".mcap": "mcap", ".db3": "sqlite3"}
+
+
+def storage_of(folder: Path) -> str | None:
+    """'mcap' / 'sqlite3' from the storage files of a rosbag2 folder (suffix, else magic bytes)."""
+    files = sorted(f for f in folder.iterdir() if f.is_file() and f.name != "metadata.yaml")
+    for f in files:
+        if f.suffix in _SUFFIX:
+            return _SUFFIX[f.suffix]
+    for f in files:
+        with open(f, "rb") as fh:
+            head = fh.read(16)
+        for magic, name in _MAGIC.items():
+            if head.startswith(magic):
+                return name
+    return None
+
+
+def _own_definitions(reader: Any) -> None:
+    """Swap the ros2idl schemas of known types for the package's own `.msg` definitions
+    (rosbags cannot parse the IDL `ros2 bag record` writes: "// generated from rosidl_adapter")."""
+    from rosbags.interfaces import MessageDefinition, MessageDefinitionFormat
+
+    store = get_typestore()
+    fixed = []
+    for c in reader.connections:
+        if c.msgdef.format == MessageDefinitionFormat.IDL and c.msgtype in store.types:
+            text = store.generate_msgdef(c.msgtype, ros_version=2)[0]
+            c = c._replace(msgdef=MessageDefinition(MessageDefinitionFormat.MSG, text), digest="")
+        fixed.append(c)
+    reader.connections = fixed
+
+
+def _harden(reader: AnyReader, path: Path) -> None:
+    """Per-reader fixes before opening: storage of an empty `storage_identifier`, own definitions."""
+    for sub in reader.readers:
+        if path.is_dir() and hasattr(sub, "STORAGE_PLUGINS"):
+            storage = storage_of(path)
+            if storage is not None:
+                sub.STORAGE_PLUGINS = {**type(sub).STORAGE_PLUGINS, "": type(sub).STORAGE_PLUGINS[storage]}
+        opener = sub.open
+
+        def open_and_fix(sub: Any = sub, opener: Any = opener) -> None:
+            opener()
+            _own_definitions(sub)
+
+        sub.open = open_and_fix
+
+
 @contextmanager
 def open_bag(path: str | os.PathLike[str]) -> Iterator[AnyReader]:
-    """Open a ROS 1 `.bag` file or a rosbag2 folder (sqlite3 / mcap) for reading."""
+    """Open a ROS 1 `.bag` file or a rosbag2 folder (sqlite3 / mcap) for reading.
+
+    Known message types are read with the package's own definitions when the bag stores
+    ros2idl schemas, and a `metadata.yaml` with an empty `storage_identifier` gets its storage
+    from the files' suffix or magic bytes.
+    """
     p = Path(path)
     if not p.exists():
         raise BagError(f"bag {p}: no such file or folder")
     try:
         reader = AnyReader([p], default_typestore=get_typestore())
+        _harden(reader, p)
         reader.open()
     except EmotiveError:
         raise
@@ -131,14 +185,39 @@ def iter_messages(reader: AnyReader, topic: str) -> Iterator[BagMessage]:
     conns = [c for c in reader.connections if c.topic == topic]
     if not conns:
         raise BagError(f"topic {topic} is not in the bag")
-    for k, (conn, timestamp, raw) in enumerate(reader.messages(connections=conns)):
+    for conn, timestamp, raw in read_raw(reader, conns):
+        yield BagMessage(topic, int(timestamp), deserialize_message(reader, raw, conn))
+
+
+def read_raw(reader: AnyReader, conns: list[Any]) -> Iterator[tuple[Any, int, bytes]]:
+    """`reader.messages(connections=conns)`, with storage failures (an mcap chunk CRC mismatch,
+    a corrupt sqlite page) as BagError naming the message index."""
+    it = reader.messages(connections=conns)
+    k = 0
+    while True:
         try:
-            msg = reader.deserialize(raw, conn.msgtype)
-        except Exception as err:  # rosbags' own error classes
+            item = next(it)
+        except StopIteration:
+            return
+        except EmotiveError:
+            raise
+        except Exception as err:  # rosbags ReaderError ("Chunk checksum mismatch."), sqlite3 errors
             raise BagError(
-                f"topic {topic}: message {k} ({conn.msgtype}) cannot be deserialised: {err}"
+                f"bag storage is corrupt after {k} messages ({type(err).__name__}: {err})"
             ) from None
-        yield BagMessage(topic, int(timestamp), msg)
+        k += 1
+        yield item
+
+
+def deserialize_message(reader: AnyReader, raw: bytes, conn: Any) -> Any:
+    """Deserialise one raw message; BagError when it does not fit its type (rosbags also fails
+    when bytes are left over)."""
+    try:
+        return reader.deserialize(raw, conn.msgtype)
+    except Exception as err:  # rosbags' own error classes
+        raise BagError(
+            f"topic {conn.topic}: a {conn.msgtype} message cannot be deserialised: {err}"
+        ) from None
 
 
 class McapWriter:
@@ -182,21 +261,17 @@ def write_mcap(path: str | os.PathLike[str], *, overwrite: bool = False) -> Iter
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
 
+    from emotive_core.io_utils import partial_dir, replace_path
+
     final = Path(path)
     if final.exists() and not overwrite:
         raise BagError(f"{final} exists; refusing to overwrite it (pass overwrite=True / --force)")
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp_dir = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".partial", dir=final.parent))
-    tmp = tmp_dir / final.name  # rosbags names the storage file after the folder
-    try:
+    with partial_dir(final) as tmp_dir:
+        tmp = tmp_dir / final.name  # rosbags names the storage file after the folder
         writer = Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP)
         writer.open()
         try:
             yield McapWriter(writer)
         finally:
             writer.close()
-        if final.exists():
-            shutil.rmtree(final) if final.is_dir() else final.unlink()
-        os.replace(tmp, final)
-    finally:
-        shutil.rmtree(tmp_dir, ignore_errors=True)
+        replace_path(tmp, final)
