@@ -17,8 +17,6 @@ from pathlib import Path
 import numpy as np
 
 from emotive_core.errors import EmotiveError
-from emotive_core.events import EVENT_DTYPE
-from emotive_core.io_utils import atomic_write
 
 __all__ = ["SUBCOMMANDS", "build_parser", "export_events", "main", "write_events_h5", "write_events_npz"]
 
@@ -66,43 +64,24 @@ def write_events_npz(
     path: Path, events: np.ndarray, sensor_size: tuple[int, int] | None, *, overwrite: bool
 ) -> None:
     """npz with arrays x, y (uint16), t (int64 us), p (int8 0/1) and sensor_size [height, width]."""
-    with atomic_write(path, overwrite=overwrite) as tmp, open(tmp, "wb") as f:
-        np.savez(
-            f,
-            x=events["x"],
-            y=events["y"],
-            t=events["t"],
-            p=events["p"],
-            sensor_size=np.asarray(sensor_size if sensor_size else (0, 0), dtype=np.int64),
-        )
+    _write_events(path, events, sensor_size, overwrite=overwrite)
 
 
 def write_events_h5(
     path: Path, events: np.ndarray, sensor_size: tuple[int, int] | None, *, overwrite: bool
 ) -> None:
-    """DSEC `events.h5` layout: events/x, y (uint16), t (uint32 us after `t_offset`; int64 if the
-    span does not fit), p (uint8); `ms_to_idx` (uint64, index of the first event at or after
-    each millisecond); `t_offset` (int64 us). Blosc-compressed: import hdf5plugin to read."""
-    import h5py
-    import hdf5plugin
+    """DSEC `events.h5` layout (see `emotive_core.event_writer`). Blosc: import hdf5plugin to read."""
+    _write_events(path, events, sensor_size, overwrite=overwrite)
 
-    t = events["t"]
-    t_offset = int(t.min()) if t.size else 0
-    rel = t - t_offset
-    t_dtype = np.uint32 if (not rel.size or int(rel.max()) <= np.iinfo(np.uint32).max) else np.int64
-    n_ms = int(rel.max()) // 1000 + 1 if rel.size else 0
-    ms_to_idx = np.searchsorted(rel, np.arange(n_ms, dtype=np.int64) * 1000, side="left").astype(np.uint64)
-    comp = hdf5plugin.Blosc(cname="zstd", clevel=3, shuffle=hdf5plugin.Blosc.SHUFFLE)
-    with atomic_write(path, overwrite=overwrite) as tmp, h5py.File(tmp, "w") as f:
-        g = f.create_group("events")
-        g.create_dataset("x", data=events["x"].astype(np.uint16), **comp)
-        g.create_dataset("y", data=events["y"].astype(np.uint16), **comp)
-        g.create_dataset("t", data=rel.astype(t_dtype), **comp)
-        g.create_dataset("p", data=events["p"].astype(np.uint8), **comp)
-        f.create_dataset("ms_to_idx", data=ms_to_idx, **comp)
-        f.create_dataset("t_offset", data=np.int64(t_offset))
-        if sensor_size:
-            f.attrs["height"], f.attrs["width"] = int(sensor_size[0]), int(sensor_size[1])
+
+def _write_events(
+    path: Path, events: np.ndarray, sensor_size: tuple[int, int] | None, *, overwrite: bool
+) -> None:
+    from emotive_core.event_writer import EventFileWriter
+
+    with EventFileWriter(path, overwrite=overwrite) as w:
+        w.append(events)
+        w.sensor_size = sensor_size
 
 
 def export_events(
@@ -111,18 +90,21 @@ def export_events(
     """Decode the event topic of `bag` and write `out` (.npz / .h5); returns a summary dict."""
     from tqdm import tqdm
 
-    from msg_adapters.bags import find_event_topic, iter_messages, list_topics, open_bag
+    from emotive_core.event_writer import EventFileWriter
+    from emotive_ros.bag_process import MAX_BAD_FRACTION
+    from msg_adapters.bags import BagError, find_event_topic, iter_messages, list_topics, open_bag
     from msg_adapters.events import PacketDecoder
 
-    suffix = out.suffix.lower()
-    if suffix not in EXPORT_SUFFIXES:
+    if out.suffix.lower() not in EXPORT_SUFFIXES:
         raise ExportError(f"output {out}: unknown suffix {out.suffix!r} (use {', '.join(EXPORT_SUFFIXES)})")
     if out.exists() and not force:
         raise ExportError(f"output {out} exists; refusing to overwrite it (pass --force)")
     info = find_event_topic(list_topics(bag), topic)
     decoder = PacketDecoder(errors="drop")
-    parts: list[np.ndarray] = []
-    with open_bag(bag) as reader:
+    first_t = last_t = None
+    sorted_ok = True
+    on = 0
+    with EventFileWriter(out, overwrite=force) as writer, open_bag(bag) as reader:
         for item in tqdm(
             iter_messages(reader, info.name),
             total=info.count,
@@ -130,25 +112,34 @@ def export_events(
             disable=not progress,
             file=sys.stderr,
         ):
-            parts.append(decoder.decode(item.msg))
-    events = np.concatenate(parts) if parts else np.empty(0, dtype=EVENT_DTYPE)
-    sorted_ok = bool(events.size < 2 or (events["t"][1:] >= events["t"][:-1]).all())
-    if suffix == ".npz":
-        write_events_npz(out, events, decoder.sensor_size, overwrite=force)
-    else:
-        write_events_h5(out, events, decoder.sensor_size, overwrite=force)
-    t = events["t"]
+            events = decoder.decode(item.msg)
+            if not events.size:
+                continue
+            t = events["t"]
+            sorted_ok = sorted_ok and bool((t[1:] >= t[:-1]).all()) and (last_t is None or t[0] >= last_t)
+            first_t = int(t[0]) if first_t is None else first_t
+            last_t = int(t[-1])
+            on += int(np.count_nonzero(events["p"] == 1))
+            writer.append(events)
+        stats = decoder.stats
+        if stats.packets and stats.bad_packets > MAX_BAD_FRACTION * stats.packets:
+            raise BagError(
+                f"{stats.bad_packets} of {stats.packets} event messages on {info.name} could "
+                f"not be decoded ({stats.last_error}); nothing written"
+            )
+        writer.sensor_size = decoder.sensor_size
+    n = writer.count
     return {
         "topic": info.name,
         "msgtype": info.msgtype,
         "encoding": decoder.encoding,
         "sensor_size": decoder.sensor_size,
         "messages": decoder.stats.packets,
-        "events": int(events.size),
-        "on": int(np.count_nonzero(events["p"] == 1)),
-        "off": int(np.count_nonzero(events["p"] == 0)),
-        "t_first_us": int(t[0]) if t.size else None,
-        "t_last_us": int(t[-1]) if t.size else None,
+        "events": n,
+        "on": on,
+        "off": n - on,
+        "t_first_us": first_t,
+        "t_last_us": last_t,
         "time_sorted": sorted_ok,
         "stats": decoder.stats.summary(),
         "out": str(out),

@@ -97,17 +97,19 @@ def _own_definitions(reader: Any) -> None:
 def _harden(reader: AnyReader, path: Path) -> None:
     """Per-reader fixes before opening: storage of an empty `storage_identifier`, own definitions."""
     for sub in reader.readers:
-        if path.is_dir() and hasattr(sub, "STORAGE_PLUGINS"):
+        target = getattr(sub, "storage", sub)  # rosbag2: Reader wraps a DirectoryReader / file reader
+        plugins = getattr(type(target), "STORAGE_PLUGINS", None)
+        if path.is_dir() and plugins is not None and "mcap" in plugins:
             storage = storage_of(path)
             if storage is not None:
-                sub.STORAGE_PLUGINS = {**type(sub).STORAGE_PLUGINS, "": type(sub).STORAGE_PLUGINS[storage]}
-        opener = sub.open
+                target.STORAGE_PLUGINS = {**plugins, "": plugins[storage]}
+        opener = target.open
 
-        def open_and_fix(sub: Any = sub, opener: Any = opener) -> None:
+        def open_and_fix(target: Any = target, opener: Any = opener) -> None:
             opener()
-            _own_definitions(sub)
+            _own_definitions(target)
 
-        sub.open = open_and_fix
+        target.open = open_and_fix
 
 
 @contextmanager
