@@ -81,6 +81,8 @@ def replace_path(src: Path, final: Path) -> None:
     if not (final.is_dir() and not final.is_symlink()):
         os.replace(src, final)
         return
+    if not src.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "a folder is in the way of the output file", str(final))
     if _exchange(src, final):
         shutil.rmtree(src)
         return

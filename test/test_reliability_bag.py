@@ -210,11 +210,13 @@ def test_read_only_output_one_line_error(tmp_path: Path, capsys: pytest.CaptureF
 # -------------------------------------------------------------- 11. one-line OSError / Ctrl-C
 def test_bag_tool_oserror_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     bag = mono_bag(tmp_path / "in", n_packets=5)
-    (tmp_path / "file").write_text("x")
-    rc = bag_main(["export-events", str(bag), str(tmp_path / "file" / "ev.npz"), "--no-progress"])
-    assert rc in (1, 2)  # FileExistsError is 2 like the typed errors, other OSError 1
+    (tmp_path / "ev.npz").mkdir()  # a folder where the output file should go
+    rc = bag_main(["export-events", str(bag), str(tmp_path / "ev.npz"), "--force", "--no-progress"])
+    assert rc == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("emotive-bag export-events: error:")
+    assert len(err) == 1 and err[0].startswith("emotive-bag export-events: error:"), err
+    assert "folder is in the way" in err[0]
+    assert (tmp_path / "ev.npz").is_dir() and _leftovers(tmp_path) == []
 
 
 def test_bag_tool_keyboard_interrupt_is_one_line(
