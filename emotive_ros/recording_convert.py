@@ -154,36 +154,58 @@ def run_info_recording(path: Path, sensor_size: tuple[int, int] | None) -> int:
 
 
 def export_recording(
-    path: Path, out: Path, *, sensor_size: tuple[int, int] | None = None, force: bool = False
+    path: Path,
+    out: Path,
+    *,
+    sensor_size: tuple[int, int] | None = None,
+    force: bool = False,
+    progress: bool = True,
 ) -> dict[str, object]:
-    """`export-events FILE OUT` for a recording file (.npz / .h5, as for a bag); returns a summary."""
-    from emotive_ros.bag_tool import EXPORT_SUFFIXES, ExportError, write_events_h5, write_events_npz
+    """`export-events FILE OUT` for a recording file (.npz / .h5, as for a bag, streamed through
+    `emotive_core.event_writer`); returns a summary."""
+    from tqdm import tqdm
 
-    suffix = out.suffix.lower()
-    if suffix not in EXPORT_SUFFIXES:
+    from emotive_core.event_writer import EventFileWriter
+    from emotive_ros.bag_tool import EXPORT_SUFFIXES, ExportError
+
+    if out.suffix.lower() not in EXPORT_SUFFIXES:
         raise ExportError(f"output {out}: unknown suffix {out.suffix!r} (use {', '.join(EXPORT_SUFFIXES)})")
     if out.exists() and not force:
         raise ExportError(f"output {out} exists; refusing to overwrite it (pass --force)")
     rec = open_recording(path, sensor_size)
-    parts = list(rec.chunks())
-    events = np.concatenate(parts) if parts else np.empty(0, dtype=EVENT_DTYPE)
-    size = rec.sensor_size
-    (write_events_npz if suffix == ".npz" else write_events_h5)(out, events, size, overwrite=force)
-    t = events["t"]
+    on = 0
+    first_t = last_t = None
+    bar = tqdm(
+        unit="ev", unit_scale=True, desc=f"export {rec.path.name}", disable=not progress, file=sys.stderr
+    )
+    with bar, EventFileWriter(out, overwrite=force) as writer:
+        for chunk in rec.chunks():
+            first_t = int(chunk["t"][0]) if first_t is None else first_t
+            last_t = int(chunk["t"][-1])
+            on += int(np.count_nonzero(chunk["p"]))
+            writer.append(chunk)
+            bar.update(chunk.size)
+        writer.sensor_size = rec.sensor_size
     return {
         "format": rec.format,
-        "sensor_size": size,
-        "events": int(events.size),
-        "on": int(np.count_nonzero(events["p"] == 1)),
-        "t_first_us": int(t[0]) if t.size else None,
-        "t_last_us": int(t[-1]) if t.size else None,
+        "sensor_size": rec.sensor_size,
+        "events": writer.count,
+        "on": on,
+        "t_first_us": first_t,
+        "t_last_us": last_t,
         "out": str(out),
     }
 
 
 def run_export_recording(args: argparse.Namespace) -> int:
     """`emotive-bag export-events FILE OUT` for a recording file."""
-    s = export_recording(args.bag, args.out, sensor_size=sensor_size_arg(args.sensor_size), force=args.force)
+    s = export_recording(
+        args.bag,
+        args.out,
+        sensor_size=sensor_size_arg(args.sensor_size),
+        force=args.force,
+        progress=not args.no_progress,
+    )
     h, w = s["sensor_size"]  # type: ignore[misc]
     print(f"file       {args.bag} [{s['format']}]")
     print(f"sensor     {w}x{h} (width x height)")
