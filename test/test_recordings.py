@@ -248,7 +248,7 @@ def test_text_npz_npy_h5_and_aedat2(tmp_path):
     # HDF5: DSEC events.h5 (the project's writer) and plain root datasets with float seconds
     from emotive_core.data.h5events import write_events_h5
 
-    write_events_h5(tmp_path / "dsec.h5", ev, t_offset_us=int(t[0]))
+    write_events_h5(tmp_path / "dsec.h5", ev, t_offset_us=int(t[0]) - 1_234_567)
     got, rec = all_events(tmp_path / "dsec.h5", size)
     assert rec.format == "hdf5-dsec"
     assert_same(got, x, y, t, p)
@@ -271,6 +271,23 @@ def test_text_npz_npy_h5_and_aedat2(tmp_path):
     assert rec.format == "aedat2"
     assert_same(got, x, y, t, p)
     assert open_recording(tmp_path / "e.aedat").sensor_size == (180, 240)  # from the header
+
+
+def test_32bit_time_wraps_across_read_blocks(tmp_path, monkeypatch):
+    from emotive_core.recordings import inivation, prophesee
+
+    monkeypatch.setattr(prophesee, "_DAT_BLOCK", 3)
+    monkeypatch.setattr(inivation, "_AEDAT2_BLOCK", 3)
+    t = np.array([2**32 - 300, 2**32 - 200, 2**32 - 100, 2**32 + 50, 2**32 + 60, 2**33 - 9, 2**33 + 9])
+    x, y, p = np.arange(7) % 4, (np.arange(7) // 2) % 4, np.arange(7) % 2
+    word = x | (y << 14) | (p << 28)
+    body = np.stack([t % 2**32, word], 1).astype("<u4").tobytes()
+    (tmp_path / "w.dat").write_bytes(b"% Height 4\n% Width 4\n% Version 2\n% end\n\x00\x08" + body)
+    assert_same(all_events(tmp_path / "w.dat", max_events=2)[0], x, y, t, p)
+    addr = (y << 22) | (x << 12) | (p << 11)
+    body = np.stack([addr, t % 2**32], 1).astype(">u4").tobytes()
+    (tmp_path / "w.aedat").write_bytes(b"#!AER-DAT2.0\r\n" + body)
+    assert_same(all_events(tmp_path / "w.aedat", (4, 4), max_events=2)[0], x, y, t, p)
 
 
 def test_read_events_time_range(tmp_path):

@@ -98,7 +98,9 @@ class H5Recording(Recording):
             with EventsH5(self.path) as h5:
                 if not h5.num_events:
                     return
-                t0 = int(h5._ds["t"][0]) + h5.t_offset
+                # the millisecond of the first event: the last one whose first index is 0
+                first_ms = int(np.searchsorted(h5.ms_to_idx, 0, side="right")) - 1
+                t0 = h5.t_offset + max(first_ms, 0) * 1000
                 for a in range(t0, h5.t_final_us + 1, _DSEC_SPAN_US):
                     ev = h5.slice(a, a + _DSEC_SPAN_US)
                     if ev.size:
