@@ -105,6 +105,18 @@ def fused_mid_at_keys(traj: Trajectory, key_times: Tensor, eps: float, fusion: s
     return fuse_views_to_one(mid_views_at_keys(traj, key_times, eps), key_times, fusion)
 
 
+@dataclass
+class CoarseState:
+    """What a window leaves for the next one (1/8 res): the current window's feature map
+    `[B, D_s, H8, W8]`, the refined free control points `[B, N_c - 1, 2, H8, W8]` (1/8-res px),
+    knots `[B, H8, W8, m]` and weights `[B, H8, W8, N_c]`."""
+
+    fmap: Tensor
+    free: Tensor
+    knots: Tensor
+    weights: Tensor
+
+
 class EmotiveNet(nn.Module):
     """The network; `forward(batch)` -> list of `EmotiveOutput`, one per refinement.
 
@@ -210,6 +222,22 @@ class EmotiveNet(nn.Module):
         self, batch: dict[str, Tensor], iters: int | None = None, all_outputs: bool = True
     ) -> list[EmotiveOutput]:
         """Refine `iters` (default `cfg.iters`) times; return every iteration's output, or only the last."""
+        return self.refine(batch, iters, all_outputs)[0]
+
+    def refine(
+        self,
+        batch: dict[str, Tensor],
+        iters: int | None = None,
+        all_outputs: bool = True,
+        fmap_prev: Tensor | None = None,
+        free_init: Tensor | None = None,
+    ) -> tuple[list[EmotiveOutput], CoarseState]:
+        """`forward` with the streaming hooks (emotive_core.model.streaming); also returns the coarse state.
+
+        fmap_prev `[B, D_s, H8, W8]`: the previous window's feature map (then `voxel_prev` is not encoded
+        again: one feature-encoder pass instead of two); free_init `[B, N_c - 1, 2, H8, W8]` (1/8-res px):
+        the initial free control points (warm start) instead of `P^(0) = 0`. None/None = `forward`.
+        """
         cfg = self.cfg
         iters = cfg.iters if iters is None else int(iters)
         if iters < 1:
@@ -225,10 +253,14 @@ class EmotiveNet(nn.Module):
         if amp:
             vp, vc = (v.contiguous(memory_format=torch.channels_last) for v in (vp, vc))
         with self._amp(dev):
-            fmap_p, fmap_t = self.encoders.features(vp, vc)
+            if fmap_prev is None:
+                fmap_p, fmap_t = self.encoders.features(vp, vc)
+            else:
+                fmap_p, fmap_t = fmap_prev, self.encoders.fnet(vc)
             hidden, context = self.encoders.context(vc)
         if amp:  # RAFT's mixed precision: the correlation volumes and the GRU state in float32
             fmap_p, fmap_t, hidden, context = (x.float() for x in (fmap_p, fmap_t, hidden, context))
+        fmap_curr = fmap_t
         corr_s = SpatialCorr(fmap_p, fmap_t, cfg.corr_levels, cfg.corr_radius)
 
         knots, weights, key_times, corr_t, blocks, key_info = self._trajectory_setup(
@@ -244,6 +276,10 @@ class EmotiveNet(nn.Module):
         )
         base = torch.stack([xs, ys], dim=0).unsqueeze(0)  # [1, 2, H8, W8] (x, y)
         free = torch.zeros(b, self.n_ctrl - 1, 2, h8, w8, device=dev, dtype=dt)  # P^(0) = 0
+        if free_init is not None:
+            if tuple(free_init.shape) != tuple(free.shape):
+                raise BatchError(f"free_init must be {list(free.shape)}, got {list(free_init.shape)}")
+            free = free_init.to(dev, dt)
         outputs: list[EmotiveOutput] = []
         for it in range(iters):
             free = free.detach()  # RAFT: no gradient through the lookup positions of later iterations
@@ -272,7 +308,7 @@ class EmotiveNet(nn.Module):
             if all_outputs or last:
                 assert mask is not None
                 outputs.append(self._full_res(free, mask, knots, weights, key_times, h, w))
-        return outputs
+        return outputs, CoarseState(fmap_curr, free.detach(), knots, weights)
 
     def _trajectory_setup(
         self,

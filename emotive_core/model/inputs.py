@@ -27,7 +27,7 @@ class ModelInputs:
     """One sample: voxels `[num_bins, H, W]`, kymographs `[T_k, W]` / `[T_k, H]`, density
     `[N_a, ceil(H/8), ceil(W/8)]` (None where the variant needs none); window start and length in us."""
 
-    voxel_prev: np.ndarray
+    voxel_prev: np.ndarray | None
     voxel_curr: np.ndarray
     kymo_x: np.ndarray | None
     kymo_y: np.ndarray | None
@@ -50,12 +50,14 @@ def prepare_inputs(
     t_start_us: int,
     window_us: int,
     cfg: ModelConfig,
+    with_prev: bool = True,
 ) -> ModelInputs:
     """Representations of the previous window `[t0 - dt, t0)` and the current window `[t0, t0 + dt)`.
 
     events_*: `EVENT_DTYPE` arrays (events outside their window are left out); sensor_size (H, W);
     t_start_us = t0, window_us = dt (us). The spatial branch sees both voxels, the temporal branch
-    the kymograph of the current window (method-notes, "Time and windows").
+    the kymograph of the current window (method-notes, "Time and windows"). with_prev=False leaves
+    `voxel_prev` None (the streaming predictor reuses the previous window's voxel).
     """
     height, width = check_sensor_size(sensor_size)
     t0, dt = int(t_start_us), int(window_us)
@@ -64,7 +66,7 @@ def prepare_inputs(
     prev = _in_window(events_prev, t0 - dt, t0)
     curr = _in_window(events_curr, t0, t0 + dt)
     size = (height, width)
-    vp = event_voxel(prev, size, t0 - dt, t0, cfg.num_bins)
+    vp = event_voxel(prev, size, t0 - dt, t0, cfg.num_bins) if with_prev else None
     kx = ky = dens = None
     if not cfg.temporal:
         vc = event_voxel(curr, size, t0, t0 + dt, cfg.num_bins)
