@@ -19,3 +19,5 @@ emotive_node:
     frame_id: ""                             # "" = the input's header.frame_id
     publish_empty: false                     # windows without events: false = nothing, true = zero motion
     queue_size: 2                            # windows waiting for the model; the oldest is dropped
+    streaming: true                          # stateful inference: the previous window's voxel and features reused
+    sub_steps: 1                             # K flow / motion_in_depth messages per window at t0 + j dt / K

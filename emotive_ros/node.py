@@ -10,7 +10,9 @@ Topics (relative to the node: `~/flow` is `/emotive_node/flow` by default):
     in  `camera_info_topic`  sensor_msgs/CameraInfo (optional; intrinsics for scene flow)
     in  `depth_topic`        sensor_msgs/Image 32FC1 (m) or 16UC1 (mm) (optional; metric scene flow)
     out `~/flow` 32FC2, `~/motion_in_depth` 32FC1, `~/scene_flow` PointCloud2,
-        `~/flow_vis` and `~/mid_vis` bgr8, `/diagnostics` DiagnosticArray (~1 Hz)
+        `~/flow_vis` and `~/mid_vis` bgr8, `~/trajectory` 32FC<C> (docs/interfaces-trajectory.md),
+        `/diagnostics` DiagnosticArray (~1 Hz); with `sub_steps` K, `~/flow` and `~/motion_in_depth`
+        carry K messages per window
 """
 
 from __future__ import annotations
@@ -65,7 +67,7 @@ AUX_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryP
 #: The diagnostics WARN level reflects drops / errors / bad packets of this many recent seconds.
 RECENT_S = 10.0
 
-OUTPUT_TOPICS = ("flow", "motion_in_depth", "scene_flow", "flow_vis", "mid_vis")
+OUTPUT_TOPICS = ("flow", "motion_in_depth", "scene_flow", "flow_vis", "mid_vis", "trajectory")
 
 
 def _fp(lo: float, hi: float) -> list[FloatingPointRange]:
@@ -153,6 +155,19 @@ PARAMETERS: tuple[_Param, ...] = (
     _Param("frame_id", "", "frame_id of the outputs; '' = the input's"),
     _Param("publish_empty", False, "windows without events: false = publish nothing, true = zero motion"),
     _Param("queue_size", 2, "windows waiting for the model; the oldest is dropped", True, _int(1, 100)),
+    _Param(
+        "streaming",
+        True,
+        "stateful inference over the window stream (previous window's voxel and features reused)",
+        read_only=True,
+    ),
+    _Param(
+        "sub_steps",
+        1,
+        "K: flow and motion_in_depth K times per window, at t0 + j dt / K (j = 1..K), each stamped so",
+        True,
+        _int(1, 16),
+    ),
 )
 
 
@@ -193,7 +208,7 @@ class EmotiveNode(Node):
 
                 torch.set_num_threads(self._p("num_threads"))
             model: LoadedModel = load_predictor(
-                self._p("checkpoint"), self._p("device"), self._p("precision")
+                self._p("checkpoint"), self._p("device"), self._p("precision"), bool(self._p("streaming"))
             )
             predictor = model.predictor
             self.model_source = model.source
@@ -451,17 +466,31 @@ class EmotiveNode(Node):
 
     def _make_output(self, name: str) -> Any:
         cls = PointCloud2 if name == "scene_flow" else Image
-        return self.create_publisher(cls, f"~/{name}", OUTPUT_QOS)
+        qos = OUTPUT_QOS
+        if name in ("flow", "motion_in_depth") and self._p("sub_steps") > 1:  # K messages per window
+            qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, depth=2 * int(self._p("sub_steps")))
+        return self.create_publisher(cls, f"~/{name}", qos)
 
     def _publish(self, out: WindowOutput) -> None:
         from msg_adapters import images, pointcloud
 
         stamp, frame = out.job.stamp_ns, out.job.frame_id
         pubs = self._pubs
-        if pubs["flow"].get_subscription_count():
-            pubs["flow"].publish(images.flow_msg(out.flow, stamp, frame))
-        if pubs["motion_in_depth"].get_subscription_count():
-            pubs["motion_in_depth"].publish(images.motion_in_depth_msg(out.motion_in_depth, stamp, frame))
+        want_flow, want_mid = pubs["flow"].get_subscription_count(), pubs["motion_in_depth"].get_subscription_count()
+        if want_flow or want_mid:
+            steps = out.sub_steps(int(self._p("sub_steps")))
+            for t_ns, flow, mid in steps:
+                if want_flow:
+                    pubs["flow"].publish(images.flow_msg(flow, t_ns, frame))
+                if want_mid:
+                    pubs["motion_in_depth"].publish(images.motion_in_depth_msg(mid, t_ns, frame))
+        if pubs["trajectory"].get_subscription_count() and getattr(out.motion, "control_points", None) is not None:
+            from msg_adapters.trajectory import trajectory_msg
+
+            m, t0_ns = out.motion, stamp - out.job.window.window_us * 1000
+            pubs["trajectory"].publish(
+                trajectory_msg(m.control_points, m.knots, m.weights, m.degree, out.job.window.window_us, t0_ns, frame)
+            )
         if pubs["flow_vis"].get_subscription_count():
             pubs["flow_vis"].publish(images.flow_bgr8_msg(out.flow, stamp, frame))
         if pubs["mid_vis"].get_subscription_count():

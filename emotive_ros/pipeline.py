@@ -140,11 +140,42 @@ class WindowOutput:
     motion_in_depth: np.ndarray  # float32 [H, W], Z1 / Z0
     empty: bool  # True: no events in the window; zero motion, the model was not run
     inference_s: float  # seconds spent in predict (0 for empty windows)
+    motion: Any = None  # the predictor's full result (Motion3D: trajectory, flow_at); None if empty
 
     @property
     def metric(self) -> bool:
         """True when the scene flow is in metres (depth and CameraInfo intrinsics present)."""
         return self.job.depth is not None and self.job.K is not None
+
+    def sub_steps(self, k: int) -> list[tuple[int, np.ndarray, np.ndarray]]:
+        """`k` outputs inside the window: `(stamp_ns, flow [2, H, W], motion in depth [H, W])` at
+        `t0 + j dt / k`, j = 1..k (the last is the window's own output).
+
+        Flow from the trajectory (`Motion3D.trajectory`, all taus in one evaluation; a predictor without
+        one, e.g. the stand-in, gives `tau * flow`); motion in depth `1 + tau (M - 1)`: Z linear in time,
+        exact for the constant 3D velocity that M itself assumes (method-notes, section 3.4).
+        """
+        if k < 1:
+            raise PipelineError(f"sub_steps k={k}; expected >= 1")
+        dt_ns = self.job.window.window_us * 1000
+        t0_ns = self.job.stamp_ns - dt_ns
+        taus = [j / k for j in range(1, k + 1)]
+        flows: list[np.ndarray] = []
+        traj = getattr(self.motion, "trajectory", None)
+        if k > 1 and traj is not None:
+            import torch
+
+            with torch.inference_mode():
+                pts = traj().at(torch.tensor(taus[:-1], dtype=torch.float32))  # [H, W, k-1, 2]
+            flows = list(pts.permute(2, 3, 0, 1).numpy().astype(np.float32))
+        elif k > 1:
+            flows = [np.float32(tau) * self.flow for tau in taus[:-1]]
+        flows.append(self.flow)
+        out = []
+        for j, (tau, flow) in enumerate(zip(taus, flows, strict=True), start=1):
+            mid = self.motion_in_depth if j == k else 1.0 + np.float32(tau) * (self.motion_in_depth - 1.0)
+            out.append((t0_ns + (j * dt_ns) // k, flow, mid.astype(np.float32, copy=False)))
+        return out
 
     @cached_property
     def scene_flow_points(self) -> np.ndarray:
@@ -358,7 +389,7 @@ class Pipeline:
         st.inferences += 1
         st.inference_last_s = dt
         st.inference_total_s += dt
-        return WindowOutput(job=job, flow=flow, motion_in_depth=mid, empty=False, inference_s=dt)
+        return WindowOutput(job=job, flow=flow, motion_in_depth=mid, empty=False, inference_s=dt, motion=motion)
 
     def run(self, msgs: Iterable[Any]) -> Iterator[WindowOutput]:
         """Offline: feed every message in order and process each job at once."""
@@ -387,11 +418,24 @@ def resolve_device(device: str) -> str:
     return device
 
 
-def load_predictor(checkpoint: str = "", device: str = "auto", precision: str = "fp32") -> LoadedModel:
+def load_predictor(
+    checkpoint: str = "", device: str = "auto", precision: str = "fp32", streaming: bool = True
+) -> LoadedModel:
     """The EMoTive model: `checkpoint`, else the embedded default, else a random initialisation.
 
     precision: `fp32` or `bf16` (convolutions in bfloat16, several times faster on AMX / AVX512-BF16 CPUs).
+    streaming: wrap it in `emotive_core.model.streaming.StreamingEmotive` (the previous window's voxel and
+    features reused; the node and `emotive-bag process` both get it from here, so their outputs agree).
     """
+    loaded = _load_model(checkpoint, device, precision)
+    if not streaming:
+        return loaded
+    from emotive_core.model.streaming import StreamingEmotive
+
+    return dataclasses.replace(loaded, predictor=StreamingEmotive(loaded.predictor))  # type: ignore[arg-type]
+
+
+def _load_model(checkpoint: str, device: str, precision: str) -> LoadedModel:
     if precision not in ("fp32", "bf16"):
         raise PipelineError(f"precision={precision!r} is not fp32 or bf16")
     from pathlib import Path
