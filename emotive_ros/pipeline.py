@@ -14,6 +14,7 @@ windows, the output-rate limit) is taken in sensor time, never in wall-clock tim
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Iterable, Iterator
@@ -189,11 +190,24 @@ class WindowOutput:
         H, W = self.job.sensor_size
         K = self.job.K if self.job.K is not None else nominal_intrinsics((H, W))
         sf = depth_normalised_scene_flow(self.flow, self.motion_in_depth, K).numpy()  # [3, H, W]
-        depth = self.job.depth if self.job.depth is not None else np.ones((H, W), np.float32)
-        pos = backproject(depth, K).numpy()
-        sf = sf * depth[None]
+        if self.job.depth is None:  # Z0 = 1: the unit-plane rays of K, computed once per K and size
+            pos = _unit_rays(K.tobytes(), H, W)
+        else:
+            pos = backproject(self.job.depth, K).numpy()
+            sf = sf * self.job.depth[None]
         # velocity fields carry the displacement over the window (like the flow: px over the window)
         return make_scene_flow_points(np.moveaxis(pos, 0, -1), np.moveaxis(sf, 0, -1))
+
+
+@functools.lru_cache(maxsize=4)
+def _unit_rays(k_bytes: bytes, height: int, width: int) -> np.ndarray:
+    """float32 `[3, H, W]`: `K^-1 u~` (positions at depth 1) for the float64 `K` given as bytes."""
+    from emotive_core.scene_flow import backproject
+
+    K = np.frombuffer(k_bytes, np.float64).reshape(3, 3).copy()
+    rays = backproject(np.ones((height, width), np.float32), K).numpy()
+    rays.flags.writeable = False
+    return rays
 
 
 @dataclass

@@ -11,6 +11,8 @@ oldest beyond it (counted).
 
 from __future__ import annotations
 
+import bisect
+
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -275,7 +277,7 @@ class EventWindower:
     def _cut(self, index: int, *, partial: bool = False) -> Window:
         buf = self._consolidate()
         start, end = self.window_bounds(index)
-        i0, i1, i2 = np.searchsorted(buf["t"], [start - self.window_us, start, end], side="left")
+        i0, i1, i2 = (_first_at_or_after(buf["t"], v) for v in (start - self.window_us, start, end))
         return Window(
             index=index,
             epoch=self.epoch,
@@ -309,7 +311,13 @@ class EventWindower:
         assert grid is not None
         keep_from = self.window_bounds(grid.next_index)[0] - self.window_us
         buf = self._consolidate()
-        i = int(np.searchsorted(buf["t"], keep_from, side="left"))
+        i = _first_at_or_after(buf["t"], keep_from)
         grid.chunks = [buf[i:]] if i < len(buf) else []
         grid.count = len(buf) - i
         self.stats.buffered_events = grid.count
+
+
+def _first_at_or_after(t: np.ndarray, value: int) -> int:
+    """`np.searchsorted(t, value, side="left")` for sorted `t` without copying it: `t` is a strided
+    field of the structured buffer, which numpy's searchsorted would first copy whole (~1 M events)."""
+    return bisect.bisect_left(t, value)

@@ -12,6 +12,8 @@ builtin_interfaces/Time out. `backend="rclpy"` builds `sensor_msgs.msg` classes,
 
 from __future__ import annotations
 
+import array
+import functools
 import sys
 from typing import Any, Literal
 
@@ -92,13 +94,24 @@ def _msg_class(backend: Backend, name: str) -> Any:
 def make_msg(backend: Backend, typename: str, /, **values: Any) -> Any:
     """Build message `typename` (Time, Header, Image, CameraInfo, RegionOfInterest, PointCloud2,
     PointField) of `backend` with `values` (rosbags classes need every field)."""
-    return _msg_class(backend, typename)(**values)
+    cls = _msg_class(backend, typename)
+    if backend == "rclpy" and isinstance(values.get("data"), array.array):
+        # rclpy's constructor copies `data` into a new array('B'); its setter takes the array as is
+        data = values.pop("data")
+        msg = cls(**values)
+        msg.data = data
+        return msg
+    return cls(**values)
 
 
 def _payload(data: np.ndarray, backend: Backend) -> Any:
-    """uint8[] payload: numpy for rosbags, bytes for rclpy (its setter stores array('B'))."""
+    """uint8[] payload: numpy for rosbags, array('B') for rclpy (its setter takes it as is: one copy)."""
     raw = np.ascontiguousarray(data).reshape(-1).view(np.uint8)
-    return raw.copy() if backend == "rosbags" else raw.tobytes()
+    if backend == "rosbags":
+        return raw.copy()
+    out = array.array("B")
+    out.frombytes(memoryview(raw))
+    return out
 
 
 def time_msg(stamp_ns: int, backend: Backend = "rclpy") -> Any:
@@ -174,31 +187,47 @@ def motion_in_depth_msg(mid: np.ndarray, stamp_ns: int, frame_id: str, backend: 
     return image_msg(f32, "32FC1", stamp_ns, frame_id, backend)
 
 
-def flow_to_bgr(flow: np.ndarray, max_flow: float | None = None) -> np.ndarray:
-    """Colour-wheel visualisation (flow_vis) of flow `[2, H, W]` -> uint8 `[H, W, 3]` BGR.
+#: cells per axis of the colour-wheel look-up table over the unit disc (odd: zero flow is a cell centre)
+_WHEEL_CELLS = 513
 
-    `max_flow` (pixels) fixes the saturation radius; None normalises by the largest flow.
-    Non-finite flow is shown black.
-    """
+
+@functools.cache
+def _wheel_lut() -> np.ndarray:
+    """`_words` of flow_vis's colour wheel (BGR) at the cell centres of `[-1, 1]^2`, index `v * n + u`."""
     import flow_vis
 
-    flow = np.asarray(flow, dtype=np.float64)
+    g = np.linspace(-1.0, 1.0, _WHEEL_CELLS)
+    u, v = np.meshgrid(g, g)
+    rad = np.maximum(np.hypot(u, v), 1.0)  # cells beyond the disc: the saturated colour of the rim
+    u, v = u / rad, v / rad
+    return _words(flow_vis.flow_uv_to_colors(u, v, convert_to_bgr=True))
+
+
+def flow_to_bgr(flow: np.ndarray, max_flow: float | None = None) -> np.ndarray:
+    """Colour-wheel visualisation (flow_vis's wheel) of flow `[2, H, W]` -> uint8 `[H, W, 3]` BGR.
+
+    `max_flow` (pixels) fixes the saturation radius; None normalises by the largest flow.
+    Non-finite flow is shown black. A look-up table (`_wheel_lut`, 513 x 513 cells over the unit
+    disc) replaces flow_vis's per-pixel float64 maths: within a few levels of it, ~10x faster.
+    """
+    flow = np.asarray(flow)
     if flow.ndim != 3 or flow.shape[0] != 2 or 0 in flow.shape:
         raise ImageFormatError(f"flow: expected a non-empty [2, H, W] array, got {flow.shape}")
-    uv = np.moveaxis(flow, 0, -1).copy()
-    bad = ~np.isfinite(uv).all(axis=-1)
-    uv[bad] = 0.0
-    if max_flow is None:
-        bgr = flow_vis.flow_to_color(uv, convert_to_bgr=True)
-    else:
-        if not max_flow > 0:
-            raise ImageFormatError(f"flow visualisation: max_flow must be > 0, got {max_flow}")
-        uv /= float(max_flow)
-        rad = np.hypot(uv[..., 0], uv[..., 1])
-        uv[rad > 1.0] /= rad[rad > 1.0, None]  # saturate beyond max_flow
-        bgr = flow_vis.flow_uv_to_colors(uv[..., 0], uv[..., 1], convert_to_bgr=True)
-    bgr[bad] = 0
-    return np.ascontiguousarray(bgr, dtype=np.uint8)
+    if max_flow is not None and not max_flow > 0:
+        raise ImageFormatError(f"flow visualisation: max_flow must be > 0, got {max_flow}")
+    u = flow[0].astype(np.float32)
+    v = flow[1].astype(np.float32)
+    bad = ~(np.isfinite(u) & np.isfinite(v))
+    if bad.any():
+        u[bad] = 0.0
+        v[bad] = 0.0
+    rad = np.hypot(u, v)
+    radius = float(max_flow) if max_flow is not None else float(rad.max()) + 1e-5  # flow_vis's epsilon
+    half = (_WHEEL_CELLS - 1) / 2.0
+    scale = np.float32(half) / np.maximum(rad, np.float32(radius))  # saturate beyond the radius
+    iu = np.rint(u * scale + np.float32(half)).astype(np.intp)
+    iv = np.rint(v * scale + np.float32(half)).astype(np.intp)
+    return _lookup(_wheel_lut(), iv * _WHEEL_CELLS + iu, bad)
 
 
 def motion_in_depth_to_bgr(
@@ -210,20 +239,46 @@ def motion_in_depth_to_bgr(
     white for RdBu_r; approaching (M < 1) blue, receding (M > 1) red); non-positive or
     non-finite M is black.
     """
-    from matplotlib import colormaps
-
-    mid = np.asarray(mid, dtype=np.float64)
+    mid = np.asarray(mid)
     if mid.ndim != 2 or 0 in mid.shape:
         raise ImageFormatError(f"motion in depth: expected a non-empty [H, W] array, got {mid.shape}")
     if not log_range > 0:
         raise ImageFormatError(f"motion in depth visualisation: log_range must be > 0, got {log_range}")
+    mid = mid.astype(np.float32, copy=False)
     bad = ~(np.isfinite(mid) & (mid > 0))
-    logm = np.log(np.where(bad, 1.0, mid))
-    level = np.clip(0.5 + logm / (2.0 * log_range), 0.0, 1.0)
-    rgba = colormaps[cmap](level, bytes=True)
-    bgr = np.ascontiguousarray(rgba[..., 2::-1])
-    bgr[bad] = 0
-    return bgr
+    logm = np.log(np.where(bad, np.float32(1.0), mid))
+    lut = _cmap_lut(cmap)
+    # matplotlib's own quantisation of a float in [0, 1] to its N colours: floor(level * N), N -> N - 1
+    idx = np.clip((0.5 + logm * np.float32(1.0 / (2.0 * log_range))) * len(lut), 0, len(lut) - 1)
+    return _lookup(lut, idx.astype(np.intp), bad)
+
+
+def _words(colours: np.ndarray) -> np.ndarray:
+    """uint32 `[N]`: uint8 BGR colours `[..., 3]` as 4-byte words (B, G, R, 0 in memory order)."""
+    flat = colours.reshape(-1, 3)
+    words = np.zeros((len(flat), 4), np.uint8)
+    words[:, :3] = flat
+    return words.view(np.uint32)[:, 0].copy()
+
+
+def _lookup(words: np.ndarray, index: np.ndarray, black: np.ndarray) -> np.ndarray:
+    """uint8 `[*index.shape, 3]`: the colours `words[index]` (see `_words`), black where `black`.
+
+    Gathers 4-byte words instead of 3-byte rows: one `np.take` of uint32, then one copy.
+    """
+    out = np.take(words, index)
+    out[black] = 0
+    return np.ascontiguousarray(out[..., None].view(np.uint8)[..., :3])
+
+
+@functools.cache
+def _cmap_lut(cmap: str) -> np.ndarray:
+    """`_words` of the N colours (BGR) of matplotlib colour map `cmap`."""
+    from matplotlib import colormaps
+
+    cm = colormaps[cmap]
+    rgba = cm(np.arange(cm.N), bytes=True)
+    return _words(rgba[:, 2::-1])
 
 
 def flow_bgr8_msg(

@@ -48,7 +48,12 @@ def make_scene_flow_points(
         raise PointCloudFormatError(
             f"scene flow: xyz {xyz.shape} and velocity {velocity.shape} must both be [..., 3]"
         )
-    dtype = SCENE_FLOW_DTYPE if rgb is None else SCENE_FLOW_RGB_DTYPE
+    if rgb is None:  # one float32 [..., 6] block viewed as the structured points: two block copies
+        flat = np.empty((*xyz.shape[:-1], 6), np.float32)
+        flat[..., :3] = xyz
+        flat[..., 3:] = velocity
+        return flat.view(SCENE_FLOW_DTYPE)[..., 0]
+    dtype = SCENE_FLOW_RGB_DTYPE
     out = np.empty(xyz.shape[:-1], dtype=dtype)
     for i, n in enumerate(("x", "y", "z")):
         out[n] = xyz[..., i]
@@ -106,17 +111,17 @@ def scene_flow_msg(points: np.ndarray, stamp_ns: int, frame_id: str, backend: Ba
             "itemsize": 4 * len(names),
         }
     )
-    packed = np.empty(points.shape, dtype=packed_dtype)
-    for n in names:
-        src = points[n]
-        if n == "rgb" and src.dtype.kind == "f":  # float-packed colour: keep the bits
-            src = src.view(src.dtype.str[0] + "u4")
-        packed[n] = src
-    finite = True
-    for n in want:
-        if packed.size and not np.isfinite(packed[n]).all():
-            finite = False
-            break
+    if points.dtype == packed_dtype and points.flags.c_contiguous:
+        packed = points  # already the wire layout (make_scene_flow_points'): no per-field copies
+    else:
+        packed = np.empty(points.shape, dtype=packed_dtype)
+        for n in names:
+            src = points[n]
+            if n == "rgb" and src.dtype.kind == "f":  # float-packed colour: keep the bits
+                src = src.view(src.dtype.str[0] + "u4")
+            packed[n] = src
+    floats = packed.reshape(-1).view(np.dtype("f4").newbyteorder(order)).reshape(-1, len(names))[:, :6]
+    finite = bool(np.isfinite(floats).all()) if packed.size else True
     fields_ = [
         make_msg(backend, "PointField", name=n, offset=4 * i, datatype=_FLOAT32, count=1)
         for i, n in enumerate(names)
