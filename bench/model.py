@@ -7,6 +7,9 @@ representations excluded). Ratio = time / reference time at the same size and pr
 the same config's fp32 time (bf16: `EmotiveNet.set_precision("bf16")`, convolutions in bfloat16).
 Memory: `ru_maxrss` after the forwards minus `ru_maxrss` before the first one (model and inputs built);
 on CUDA `max_memory_allocated`.
+Streaming rows (`NAME+stream`): the per-window cost of `StreamingEmotive` (emotive_core.model.streaming):
+the previous window's feature map given (one feature-encoder pass), `--stream-iters` iterations (default:
+the config's). `default` is the embedded default model's config (emotive_core/weights/default.pt).
 On a shared machine run it when it is quiet: other processes' load inflates every row.
 
     .venv/bin/python bench/model.py [--device cuda] [--threads 2] [--repeats 5] [--precisions fp32 bf16]
@@ -20,7 +23,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-CONFIGS = ("emotive", "uniform", "spatial", "eraft_reference")
+CONFIGS = ("emotive", "emotive+stream", "uniform", "spatial", "eraft_reference")
 REFERENCE = "eraft_reference"
 SIZES = ((480, 640), (320, 960))
 PAPER = "paper (A6000, 320x960): EMoTive 40 ms, E-RAFT 49 ms (0.82x)"
@@ -32,7 +35,13 @@ def _setup(name: str, h: int, w: int, device: str, precision: str = "fp32"):
     from emotive_core.model import EmotiveNet, load_config
 
     torch.manual_seed(0)
-    cfg = load_config(name)
+    if name == "default":
+        from emotive_core.model.inference import default_checkpoint, read_checkpoint
+        from emotive_core.model.config import ModelConfig
+
+        cfg = ModelConfig.from_dict(read_checkpoint(default_checkpoint())["config"])
+    else:
+        cfg = load_config(name)
     net = EmotiveNet(cfg).eval().to(device).set_precision(precision)
     g = torch.Generator().manual_seed(0)
     batch = {
@@ -52,7 +61,9 @@ def _sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def _worker(name: str, h: int, w: int, device: str, warmup: int, repeats: int, precision: str) -> dict:
+def _worker(
+    name: str, h: int, w: int, device: str, warmup: int, repeats: int, precision: str, stream_iters: int | None
+) -> dict:
     import resource
     import statistics
     import time
@@ -61,8 +72,15 @@ def _worker(name: str, h: int, w: int, device: str, warmup: int, repeats: int, p
 
     from emotive_core.model import count_parameters
 
-    cfg, net, batch = _setup(name, h, w, device, precision)
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    base, _, mode = name.partition("+")
+    cfg, net, batch = _setup(base, h, w, device, precision)
+    stream = mode == "stream"
+    iters = (stream_iters or cfg.iters) if stream else cfg.iters
+    fmap = None
+    if stream:  # the previous window's features, as StreamingEmotive keeps them
+        with torch.inference_mode():
+            fmap = net.refine(batch, 1, all_outputs=False)[1].fmap
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
     times = []
     with torch.inference_mode():
         for i in range(warmup + repeats):
@@ -70,7 +88,7 @@ def _worker(name: str, h: int, w: int, device: str, warmup: int, repeats: int, p
                 torch.cuda.reset_peak_memory_stats()
             _sync(device)
             t0 = time.perf_counter()
-            net(batch, all_outputs=False)
+            net.refine(batch, iters, all_outputs=False, fmap_prev=fmap)
             _sync(device)
             if i >= warmup:
                 times.append(time.perf_counter() - t0)
@@ -84,7 +102,7 @@ def _worker(name: str, h: int, w: int, device: str, warmup: int, repeats: int, p
         "size": f"{h}x{w}",
         "precision": precision,
         "params": count_parameters(net),
-        "iters": cfg.iters,
+        "iters": iters,
         "levels": cfg.corr_levels,
         "bins": cfg.num_bins,
         "median_s": statistics.median(times),
@@ -102,6 +120,7 @@ def main() -> int:
     ap.add_argument("--configs", nargs="+", default=list(CONFIGS))
     ap.add_argument("--sizes", nargs="+", default=[f"{h}x{w}" for h, w in SIZES])
     ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"])
+    ap.add_argument("--stream-iters", type=int, default=None, help="iterations of the +stream rows")
     ap.add_argument("--worker", nargs=4, metavar=("CONFIG", "H", "W", "PRECISION"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     import torch
@@ -109,7 +128,8 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     if args.worker:
         name, h, w, prec = args.worker
-        print(json.dumps(_worker(name, int(h), int(w), args.device, args.warmup, args.repeats, prec)))
+        row = _worker(name, int(h), int(w), args.device, args.warmup, args.repeats, prec, args.stream_iters)
+        print(json.dumps(row))
         return 0
     configs = list(dict.fromkeys([*args.configs, REFERENCE]))
     rows = []
@@ -132,6 +152,7 @@ def main() -> int:
             str(args.warmup),
             "--repeats",
             str(args.repeats),
+            *(["--stream-iters", str(args.stream_iters)] if args.stream_iters else []),
         ]
         out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))

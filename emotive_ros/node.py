@@ -180,6 +180,7 @@ class _Counters:
     errors: int = 0
     bad_packets: int = 0  # event messages dropped because they failed to decode or window
     last_error: str = ""
+    inbox_dropped: int = 0  # packets dropped before decoding: the decode thread fell a queue depth behind
     latency_last_s: float = 0.0  # last window event received -> outputs published
     latency_total_s: float = 0.0
 
@@ -236,6 +237,9 @@ class EmotiveNode(Node):
         self._diag_prev = (time.monotonic(), 0)
         # (monotonic s, windows dropped, errors) at each diagnostics tick: WARN looks at the recent past
         self._diag_history: deque[tuple[float, int, int, int]] = deque()
+        self._inbox: deque[tuple[Any, float]] = deque(maxlen=EVENT_QOS.depth)  # packets waiting for decode
+        self._inbox_cond = threading.Condition()
+        self._decoding = False
 
         self._pubs = {name: self._make_output(name) for name in OUTPUT_TOPICS}
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -257,6 +261,8 @@ class EmotiveNode(Node):
 
         self._worker = threading.Thread(target=self._work, name="emotive_inference", daemon=True)
         self._worker.start()
+        self._decoder_thread = threading.Thread(target=self._decode_loop, name="emotive_decode", daemon=True)
+        self._decoder_thread.start()
 
     # ------------------------------------------------------------ parameters
     def _p(self, name: str) -> Any:
@@ -357,7 +363,30 @@ class EmotiveNode(Node):
         self.get_logger().info(f"subscribed to {self._event_sub.topic_name} ({type_name}, best effort)")
 
     def _on_events(self, msg: Any) -> None:
-        received = time.monotonic()
+        """Executor callback: hand the packet to the decode thread (decoding off the executor thread,
+        so the executor keeps taking packets from DDS while a window is cut; numba decodes without the GIL)."""
+        with self._inbox_cond:
+            if len(self._inbox) == self._inbox.maxlen:
+                self.counters.inbox_dropped += 1  # the deque drops the oldest packet itself
+            self._inbox.append((msg, time.monotonic()))
+            self._inbox_cond.notify()
+
+    def _decode_loop(self) -> None:
+        while True:
+            with self._inbox_cond:
+                while not self._inbox and not self._stop:
+                    self._inbox_cond.wait(0.5)
+                if self._stop:
+                    return
+                msg, received = self._inbox.popleft()
+                self._decoding = True
+            try:
+                self._feed_msg(msg, received)
+            finally:
+                with self._inbox_cond:
+                    self._decoding = False
+
+    def _feed_msg(self, msg: Any, received: float) -> None:
         resets = self.pipeline.windower.stats.resets
         try:
             with self._feed_lock:
@@ -461,6 +490,9 @@ class EmotiveNode(Node):
 
     def idle(self) -> bool:
         """True when no window is queued or being processed."""
+        with self._inbox_cond:
+            if self._inbox or self._decoding:
+                return False
         with self._cond:
             return not self._queue and not self._busy
 
@@ -591,6 +623,10 @@ class EmotiveNode(Node):
         with self._cond:
             self._stop = True
             self._cond.notify_all()
+        with self._inbox_cond:
+            self._inbox_cond.notify_all()
+        if self._decoder_thread.is_alive():
+            self._decoder_thread.join(timeout=30.0)
         if self._worker.is_alive():
             self._worker.join(timeout=30.0)
         super().destroy_node()
