@@ -1,19 +1,25 @@
-"""Benchmark: emotive_node end to end at 480x640, 1 and 5 M events/s, next to the bare model.
+"""Benchmark: emotive_node end to end at 480x640, 5 M events/s in 1 ms packets, every output subscribed.
 
 Synthetic evt3 EventPackets of 1 ms are published in real time (packet k at start + k ms) over
-loopback DDS to an in-process EmotiveNode; a subscriber in the same process records when each
-output arrives. Measured per row:
-- input RTF: sensor seconds published / wall seconds it took (1.0 = the publisher kept up);
-- windows: completed by the windower, published, dropped from the full queue;
-- end-to-end latency: the last packet of a window published -> its flow received (median, max);
-  the window is known complete only when the next packet (>= its end) arrives: +1 ms built in;
-- bare forward: `predict` on a window of the same rate, called directly (median after warm-up);
-- node overhead = e2e median - bare forward median (decode, windowing, queueing, messages, DDS);
-- sustained RTF = window length / (mean time per published window): >= 1 keeps up without drops.
-Predictors: the `MeanDisplacementPredictor` stand-in (overhead only) and the EMoTive model
-(random init unless a checkpoint is embedded; the weights do not change the timing).
+loopback DDS to an in-process EmotiveNode; a subscriber in the same process (its own executor
+thread) takes every output topic and records when each flow arrives. Rows, in one run:
+- `stand-in`: the `MeanDisplacementPredictor` (the node's own cost: decode, windowing, messages);
+- `default full`: the embedded default model as the node loads it (fp32, 6 iterations, input_scale 1);
+- `realtime`: the same model with config/emotive_node_realtime.yaml;
+each alone and with one competing busy process (`python -c "while True: pass"`).
+Measured per row:
+- windows: completed by the windower, published, dropped from the full queue; lost packets (never
+  taken by the node);
+- latency: the last packet of a window published -> its flow received (median, max); the window is
+  known complete only when the next packet (>= its end) arrives: +1 ms built in;
+- node CPU: CPU seconds of the node's own threads (executor, decode, inference) per window (ms) and
+  as a share of one core; RSS: the process's resident memory at the end of the row (MiB);
+- RTF: sensor span / arrival span of the published flows (1.0 = outputs as fast as sensor time);
+- bare: `predict` on one window of the same rate, called directly (median), for the model rows.
+Timings on a shared machine are noisy: compare rows of one run; node CPU per window is the most
+robust figure (it counts only the node's threads).
 
-    .venv/bin/python bench/node.py [--seconds 3] [--threads 2] [--iters 6]
+    .venv/bin/python bench/node.py [--seconds 3] [--rows stand-in default realtime] [--no-busy]
 """
 
 from __future__ import annotations
@@ -21,8 +27,11 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
@@ -73,7 +82,23 @@ def bare_forward_s(predictor, packets, runs: int) -> float:
     return statistics.median(times)
 
 
-def run_node(predictor, packets, iters: int | None) -> dict[str, float]:
+def _thread_cpu_s(tid: int) -> float:
+    """CPU seconds (user + system) of thread `tid` of this process, from /proc."""
+    try:
+        fields = Path(f"/proc/self/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _rss_mib() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def run_node(predictor, packets, params: dict) -> dict[str, float]:
     """Publish `packets` in real time to an EmotiveNode; return the row's measurements."""
     import rclpy
     from event_camera_msgs.msg import EventPacket
@@ -87,12 +112,12 @@ def run_node(predictor, packets, iters: int | None) -> dict[str, float]:
 
     ctx = Context()
     rclpy.init(context=ctx)
-    params = [
+    overrides = [
         Parameter("window_ms", value=WINDOW_MS),
         Parameter("event_type", value="event_camera_msgs/msg/EventPacket"),
-        Parameter("iterations", value=iters or 0),
+        *(Parameter(k, value=v) for k, v in params.items()),
     ]
-    node = EmotiveNode(predictor=predictor, context=ctx, parameter_overrides=params)
+    node = EmotiveNode(predictor=predictor, context=ctx, parameter_overrides=overrides)
     helper = rclpy.create_node("bench_helper", context=ctx)
     pub = helper.create_publisher(EventPacket, "/event_camera/events", EVENT_QOS)
     arrivals: dict[int, float] = {}
@@ -100,9 +125,13 @@ def run_node(predictor, packets, iters: int | None) -> dict[str, float]:
     def on_flow(msg: Image) -> None:
         arrivals[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = time.perf_counter()
 
+    from emotive_ros.node import OUTPUT_TOPICS
+
     helper.create_subscription(Image, "/emotive_node/flow", on_flow, OUTPUT_QOS)
-    helper.create_subscription(Image, "/emotive_node/motion_in_depth", lambda m: None, OUTPUT_QOS)
-    helper.create_subscription(PointCloud2, "/emotive_node/scene_flow", lambda m: None, OUTPUT_QOS)
+    for name in OUTPUT_TOPICS:  # every output subscribed
+        if name != "flow":
+            cls = PointCloud2 if name == "scene_flow" else Image
+            helper.create_subscription(cls, f"/emotive_node/{name}", lambda m: None, OUTPUT_QOS)
     # the node and the measuring subscriber spin on separate executors (threads), so that receiving
     # ~11 MB of outputs per window does not delay the node's event callbacks
     executor = SingleThreadedExecutor(context=ctx)
@@ -132,6 +161,9 @@ def run_node(predictor, packets, iters: int | None) -> dict[str, float]:
         for k, (_, data) in enumerate(packets)
     ]
     sent = [0.0] * len(msgs)
+    spinner_tid = spinners[0].native_id
+    node_tids = [t for t in (spinner_tid, node._worker.native_id, node._decoder_thread.native_id) if t]
+    cpu0 = sum(_thread_cpu_s(t) for t in node_tids)
     start = time.perf_counter()
     for k, msg in enumerate(msgs):
         delay = start + k * 1e-3 - time.perf_counter()
@@ -151,6 +183,7 @@ def run_node(predictor, packets, iters: int | None) -> dict[str, float]:
             break
         time.sleep(0.02)
     received_packets = node.pipeline.decoder.stats.packets
+    cpu = sum(_thread_cpu_s(t) for t in node_tids) - cpu0
     total_wall = time.perf_counter() - start
     lat = []
     for stamp, t_arr in arrivals.items():
@@ -159,6 +192,8 @@ def run_node(predictor, packets, iters: int | None) -> dict[str, float]:
         if 0 <= last_pkt < len(sent):
             lat.append(t_arr - sent[last_pkt])
     c = node.counters
+    stamps = sorted(arrivals)
+    span_arrival = arrivals[stamps[-1]] - arrivals[stamps[0]] if len(stamps) > 1 else 0.0
     row = dict(
         input_rtf=len(msgs) * 1e-3 / publish_wall,
         completed=c.queued,
@@ -166,9 +201,11 @@ def run_node(predictor, packets, iters: int | None) -> dict[str, float]:
         dropped=c.dropped,
         lat_med=statistics.median(lat) if lat else float("nan"),
         lat_max=max(lat) if lat else float("nan"),
-        node_mean=(c.latency_total_s / c.published) if c.published else float("nan"),
-        sustained_rtf=(c.published * WINDOW_MS * 1e-3) / total_wall if c.published else 0.0,
+        rtf=((stamps[-1] - stamps[0]) * 1e-9 / span_arrival) if span_arrival > 0 else float("nan"),
         lost_packets=len(msgs) - received_packets,
+        cpu_per_window=cpu / max(c.queued, 1),
+        cpu_share=cpu / total_wall,
+        rss=_rss_mib(),
     )
     executor.shutdown()
     helper_executor.shutdown()
@@ -180,65 +217,88 @@ def run_node(predictor, packets, iters: int | None) -> dict[str, float]:
     return row
 
 
+REALTIME = Path(__file__).resolve().parents[1] / "config" / "emotive_node_realtime.yaml"
+
+
+def realtime_params() -> dict:
+    """The node parameters of the real-time profile (config/emotive_node_realtime.yaml)."""
+    import yaml
+
+    return yaml.safe_load(REALTIME.read_text())["emotive_node"]["ros__parameters"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=3.0, help="sensor seconds per row")
-    ap.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
-    ap.add_argument("--iters", type=int, default=6, help="GRU iterations of the model")
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--no-model", action="store_true", help="only the stand-in predictor")
+    ap.add_argument("--rate", type=float, default=5e6, help="events per second")
+    ap.add_argument("--rows", nargs="+", default=["stand-in", "default", "realtime"])
+    ap.add_argument("--no-busy", action="store_true", help="skip the rows with a competing busy process")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(2)  # the default model rows: the node's own default (num_threads 0 = per core)
 
     from emotive_ros.pipeline import MeanDisplacementPredictor, load_predictor
 
-    predictors = [("stand-in (mean shift)", MeanDisplacementPredictor(), None, 5)]
-    if not args.no_model:
-        model = load_predictor("", args.device)
-        name = "EMoTive" + (" (random init)" if model.random_init else "")
-        predictors.append((name, model.predictor, args.iters, 1))
+    rt = realtime_params()
+    rows = {
+        "stand-in": ("stand-in", lambda: MeanDisplacementPredictor(), {}),
+        "default": ("default full", None, {}),
+        "realtime": ("realtime", None, rt),
+    }
+    packets = synth_packets(args.rate, args.seconds)
+    run_node(MeanDisplacementPredictor(), packets[:300], {})  # warm-up: numba, imports, DDS discovery
     print(
-        f"emotive_node benchmark: {W}x{H}, {WINDOW_MS} ms windows, 1 ms evt3 packets, "
-        f"{args.seconds:g} s per row, torch threads {args.threads}, device {args.device}, "
-        f"model iterations {args.iters}, outputs subscribed: flow, motion_in_depth, scene_flow"
+        f"emotive_node benchmark: {W}x{H}, {WINDOW_MS} ms windows, 1 ms evt3 packets, {args.rate / 1e6:g} M ev/s, "
+        f"{args.seconds:g} s per row, every output subscribed; realtime = {REALTIME.name} {rt}"
     )
     head = (
-        f"{'predictor':24} {'Mev/s':>5} {'in RTF':>6} {'windows':>7} {'publ':>4} {'drop':>4} "
-        f"{'e2e med':>8} {'e2e max':>8} {'bare fwd':>8} {'overhead':>8} {'sust RTF':>8} {'lost pkts':>9}"
+        f"{'row':14} {'busy':>4} {'windows':>7} {'publ':>4} {'drop':>4} {'lost':>4} {'lat med':>8} {'lat max':>8} "
+        f"{'RTF':>5} {'CPU/win':>8} {'CPU':>5} {'RSS MiB':>7} {'bare':>7}"
     )
     print(head)
     print("-" * len(head))
-    for rate in (1e6, 5e6):
-        packets = synth_packets(rate, args.seconds)
-        for name, predictor, iters, runs in predictors:
-            if iters is not None:
-                bare = bare_forward_s(_WithIters(predictor, iters), packets, runs)
-            else:
-                bare = bare_forward_s(predictor, packets, runs)
-            r = run_node(predictor, packets, iters)
+    for key in args.rows:
+        name, make, params = rows[key]
+        bare = float("nan")
+        if make is None:  # the model rows: the node loads the model itself, as deployed
+            loaded = load_predictor("", "cpu", str(params.get("precision", "fp32")))
+            if params.get("num_threads"):
+                torch.set_num_threads(int(params["num_threads"]))
+            bare = bare_forward_s(
+                _WithIters(loaded.predictor, params.get("iterations") or None, params.get("input_scale", 1.0)),
+                packets,
+                1,
+            )
+        for busy in (False, True) if not args.no_busy else (False,):
+            hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
+            try:
+                r = run_node(make() if make is not None else None, packets, params)
+            finally:
+                if hog is not None:
+                    hog.kill()
+                    hog.wait()
             print(
-                f"{name:24} {rate / 1e6:5.0f} {r['input_rtf']:6.2f} {r['completed']:7d} {r['published']:4d} "
-                f"{r['dropped']:4d} {r['lat_med'] * 1e3:6.0f}ms {r['lat_max'] * 1e3:6.0f}ms "
-                f"{bare * 1e3:6.0f}ms {(r['lat_med'] - bare) * 1e3:6.0f}ms {r['sustained_rtf']:8.2f} "
-                f"{r['lost_packets']:9d}",
+                f"{name:14} {'yes' if busy else 'no':>4} {r['completed']:7d} {r['published']:4d} {r['dropped']:4d} "
+                f"{r['lost_packets']:4d} {r['lat_med'] * 1e3:6.0f}ms {r['lat_max'] * 1e3:6.0f}ms {r['rtf']:5.2f} "
+                f"{r['cpu_per_window'] * 1e3:6.1f}ms {r['cpu_share'] * 100:4.0f}% {r['rss']:7.0f} "
+                f"{bare * 1e3:5.0f}ms",
                 flush=True,
             )
+        torch.set_num_threads(2)
     print(
-        "e2e: last packet of a window published -> flow received (same process); "
-        "overhead = e2e med - bare fwd\n"
-        "sust RTF: published windows x window / wall time (1.0 = every window processed in real time)\n"
-        "lost pkts: best-effort packets the node never received (its executor fell behind)"
+        "lat: last packet of a window published -> flow received (same process); RTF: sensor span / arrival span\n"
+        "CPU/win: CPU time of the node's threads (executor, decode, inference) per completed window; CPU: their\n"
+        "share of one core; lost: best-effort packets the node never took; bare: predict() alone, one window"
     )
 
 
 class _WithIters:
-    """predict() with a fixed iteration count (as the node passes it)."""
+    """predict() with a fixed iteration count and input scale (as the node passes them)."""
 
-    def __init__(self, predictor, iters: int) -> None:
-        self.predictor, self.iters = predictor, iters
+    def __init__(self, predictor, iters: int | None, input_scale: float = 1.0) -> None:
+        self.predictor, self.iters, self.input_scale = predictor, iters, input_scale
 
     def predict(self, *args, **kw):
-        return self.predictor.predict(*args, iters=self.iters, **kw)
+        return self.predictor.predict(*args, iters=self.iters, input_scale=self.input_scale, **kw)
 
 
 if __name__ == "__main__":

@@ -1,11 +1,11 @@
 # Real-time profile of emotive_node: live 640x480 input on 2 CPU cores with the embedded default model
 # (ros2 run emotive_ros emotive_node --ros-args --params-file config/emotive_node_realtime.yaml).
 # Only the settings that differ from config/emotive_node.yaml; measured in docs/benchmarks.md
-# ("Real-time profile": bench/profile.py for accuracy and per-window time, bench/node.py for the node).
+# ("Real-time profile": bench/realtime.py for accuracy and per-window time, bench/node.py for the node).
 emotive_node:
   ros__parameters:
     streaming: true        # previous window's voxel and feature map reused (one encoder pass per window)
     iterations: 2          # docs/benchmarks.md "Streaming": 1-2 iterations are within 1 % of 6 for this model
     input_scale: 0.25      # the network sees 160x120 (the default model was trained at 128x96)
-    precision: bf16        # convolutions in bfloat16: AMX / AVX512-BF16 (this machine has both)
+    precision: fp32        # bf16 (AMX here) measured 1.8x SLOWER at this input size (docs/benchmarks.md)
     num_threads: 1         # one torch thread: no over-subscription collapse when other processes share the cores

@@ -7,7 +7,7 @@ window), EPE (px) and log-mid against the exact labels, for the full-size defaul
 1 and 2 torch threads, and with one competing busy process (`python -c "while True: pass"`).
 Ratios are against the full-size row of the same run (timings on a shared machine are noisy).
 
-    .venv/bin/python bench/profile.py [--samples 4] [--height 480 --width 640]
+    .venv/bin/python bench/realtime.py [--samples 4] [--height 480 --width 640]
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ def main() -> None:
     )
     rows = [
         ("full size (fp32, 6 it, scale 1)", "fp32", None, 1.0),
-        ("profile, fp32", "fp32", rt["iterations"] or None, rt["input_scale"]),
+        ("profile, bf16", "bf16", rt["iterations"] or None, rt["input_scale"]),
         ("profile", rt["precision"], rt["iterations"] or None, rt["input_scale"]),
     ]
     torch.set_num_threads(1)
