@@ -36,8 +36,8 @@ def _setup(name: str, h: int, w: int, device: str, precision: str = "fp32"):
 
     torch.manual_seed(0)
     if name == "default":
-        from emotive_core.model.inference import default_checkpoint, read_checkpoint
         from emotive_core.model.config import ModelConfig
+        from emotive_core.model.inference import default_checkpoint, read_checkpoint
 
         cfg = ModelConfig.from_dict(read_checkpoint(default_checkpoint())["config"])
     else:
@@ -62,7 +62,14 @@ def _sync(device: str) -> None:
 
 
 def _worker(
-    name: str, h: int, w: int, device: str, warmup: int, repeats: int, precision: str, stream_iters: int | None
+    name: str,
+    h: int,
+    w: int,
+    device: str,
+    warmup: int,
+    repeats: int,
+    precision: str,
+    stream_iters: int | None,
 ) -> dict:
     import resource
     import statistics
@@ -80,7 +87,9 @@ def _worker(
     if stream:  # the previous window's features, as StreamingEmotive keeps them
         with torch.inference_mode():
             fmap = net.refine(batch, 1, all_outputs=False)[1].fmap
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    rss0 = resource.getrusage(
+        resource.RUSAGE_SELF
+    ).ru_maxrss  # KiB on Linux = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
     times = []
     with torch.inference_mode():
         for i in range(warmup + repeats):

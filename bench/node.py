@@ -247,12 +247,12 @@ def main() -> None:
     packets = synth_packets(args.rate, args.seconds)
     run_node(MeanDisplacementPredictor(), packets[:300], {})  # warm-up: numba, imports, DDS discovery
     print(
-        f"emotive_node benchmark: {W}x{H}, {WINDOW_MS} ms windows, 1 ms evt3 packets, {args.rate / 1e6:g} M ev/s, "
-        f"{args.seconds:g} s per row, every output subscribed; realtime = {REALTIME.name} {rt}"
+        f"emotive_node benchmark: {W}x{H}, {WINDOW_MS} ms windows, 1 ms evt3 packets, "
+        f"{args.rate / 1e6:g} M ev/s, {args.seconds:g} s per row, every output subscribed; realtime = {REALTIME.name} {rt}"
     )
     head = (
-        f"{'row':14} {'busy':>4} {'windows':>7} {'publ':>4} {'drop':>4} {'lost':>4} {'lat med':>8} {'lat max':>8} "
-        f"{'RTF':>5} {'CPU/win':>8} {'CPU':>5} {'RSS MiB':>7} {'bare':>7}"
+        f"{'row':14} {'busy':>4} {'windows':>7} {'publ':>4} {'drop':>4} {'lost':>4} {'lat med':>8} "
+        f"{'lat max':>8} {'RTF':>5} {'CPU/win':>8} {'CPU':>5} {'RSS MiB':>7} {'bare':>7}"
     )
     print(head)
     print("-" * len(head))
@@ -264,7 +264,9 @@ def main() -> None:
             if params.get("num_threads"):
                 torch.set_num_threads(int(params["num_threads"]))
             bare = bare_forward_s(
-                _WithIters(loaded.predictor, params.get("iterations") or None, params.get("input_scale", 1.0)),
+                _WithIters(
+                    loaded.predictor, params.get("iterations") or None, params.get("input_scale", 1.0)
+                ),
                 packets,
                 1,
             )
@@ -277,17 +279,18 @@ def main() -> None:
                     hog.kill()
                     hog.wait()
             print(
-                f"{name:14} {'yes' if busy else 'no':>4} {r['completed']:7d} {r['published']:4d} {r['dropped']:4d} "
-                f"{r['lost_packets']:4d} {r['lat_med'] * 1e3:6.0f}ms {r['lat_max'] * 1e3:6.0f}ms {r['rtf']:5.2f} "
-                f"{r['cpu_per_window'] * 1e3:6.1f}ms {r['cpu_share'] * 100:4.0f}% {r['rss']:7.0f} "
+                f"{name:14} {'yes' if busy else 'no':>4} {r['completed']:7d} {r['published']:4d} "
+                f"{r['dropped']:4d} {r['lost_packets']:4d} {r['lat_med'] * 1e3:6.0f}ms "
+                f"{r['lat_max'] * 1e3:6.0f}ms {r['rtf']:5.2f} {r['cpu_per_window'] * 1e3:6.1f}ms {r['cpu_share'] * 100:4.0f}% {r['rss']:7.0f} "
                 f"{bare * 1e3:5.0f}ms",
                 flush=True,
             )
         torch.set_num_threads(2)
     print(
-        "lat: last packet of a window published -> flow received (same process); RTF: sensor span / arrival span\n"
-        "CPU/win: CPU time of the node's threads (executor, decode, inference) per completed window; CPU: their\n"
-        "share of one core; lost: best-effort packets the node never took; bare: predict() alone, one window"
+        "lat: last packet of a window published -> flow received (same process); "
+        "RTF: sensor span / arrival span\n"
+        "CPU/win: CPU time of the node's threads (executor, decode, inference) per completed window; "
+        "CPU: their\nshare of one core; lost: best-effort packets the node never took; bare: predict() alone, one window"
     )
 
 

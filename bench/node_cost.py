@@ -21,7 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from node import H, T0_NS, W, synth_packets  # noqa: E402  (bench/node.py)
+from node import T0_NS, H, W, synth_packets  # noqa: E402  (bench/node.py)
 
 
 def main() -> None:
@@ -66,15 +66,16 @@ def main() -> None:
                 t = time.thread_time()
                 out = pipe.process(job)
                 marks.append(("predict", time.thread_time() - t))
-                for name, build in (
-                    ("flow", lambda: images.flow_msg(out.flow, s, f)),
-                    ("motion_in_depth", lambda: images.motion_in_depth_msg(out.motion_in_depth, s, f)),
-                    ("flow_vis", lambda: images.flow_bgr8_msg(out.flow, s, f)),
-                    ("mid_vis", lambda: images.motion_in_depth_bgr8_msg(out.motion_in_depth, s, f)),
-                    ("scene_flow", lambda: pointcloud.scene_flow_msg(out.scene_flow_points, s, f)),
-                ):
+                builders = (
+                    ("flow", images.flow_msg, "flow"),
+                    ("motion_in_depth", images.motion_in_depth_msg, "motion_in_depth"),
+                    ("flow_vis", images.flow_bgr8_msg, "flow"),
+                    ("mid_vis", images.motion_in_depth_bgr8_msg, "motion_in_depth"),
+                    ("scene_flow", pointcloud.scene_flow_msg, "scene_flow_points"),
+                )
+                for name, build, field in builders:
                     t = time.thread_time()
-                    build()
+                    build(getattr(out, field), s, f)
                     marks.append((name, time.thread_time() - t))
                 if times is not None:
                     for name, v in marks:
@@ -84,7 +85,9 @@ def main() -> None:
     times: dict[str, list[float]] = {k: [] for k in stages}
     one_pass(times)
     n = len(times["predict"])
-    print(f"node work per window without DDS: {W}x{H}, {args.rate / 1e6:g} M ev/s, {n} windows, CPU ms (median)")
+    print(
+        f"node work per window without DDS: {W}x{H}, {args.rate / 1e6:g} M ev/s, {n} windows, CPU ms (median)"
+    )
     total = 0.0
     for k in stages:
         v = statistics.median(times[k][1:] or times[k]) * 1e3

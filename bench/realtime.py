@@ -71,8 +71,9 @@ def main() -> None:
     cfg = SceneConfig(height=args.height, width=args.width)
     seq = generate_sequence(cfg, args.condition, args.samples, args.seed)
     print(
-        f"real-time profile vs full-size default: one generated {args.height}x{args.width} '{args.condition}' "
-        f"sequence, {args.samples} windows (seed {args.seed}, generated in {time.perf_counter() - t_gen:.0f} s); "
+        f"real-time profile vs full-size default: one generated {args.height}x{args.width} "
+        f"'{args.condition}' sequence, {args.samples} windows (seed {args.seed}, generated in "
+        f"{time.perf_counter() - t_gen:.0f} s); "
         f"profile {REALTIME.name}: precision {rt['precision']}, iterations {rt['iterations']}, input_scale "
         f"{rt['input_scale']}, num_threads {rt['num_threads']}"
     )
@@ -82,7 +83,10 @@ def main() -> None:
         ("profile", rt["precision"], rt["iterations"] or None, rt["input_scale"]),
     ]
     torch.set_num_threads(1)
-    print(f"{'setting':34} {'threads':>7} {'busy':>4} {'ms/window':>9} {'x full':>6} {'EPE px':>7} {'log-mid':>7}")
+    print(
+        f"{'setting':34} {'threads':>7} {'busy':>4} {'ms/window':>9} {'x full':>6} {'EPE px':>7} "
+        f"{'log-mid':>7}"
+    )
     base = None
     for name, prec, iters, scale in rows:
         r = run(seq, prec, iters, scale)

@@ -56,7 +56,9 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     cfg = SceneConfig(height=args.height, width=args.width)
     seqs = [
-        generate_sequence(cfg, CONDITION_NAMES[k % len(CONDITION_NAMES)], args.samples, args.seed + k, f"s{k}")
+        generate_sequence(
+            cfg, CONDITION_NAMES[k % len(CONDITION_NAMES)], args.samples, args.seed + k, f"s{k}"
+        )
         for k in range(args.sequences)
     ]
     model = Emotive.from_checkpoint(default_checkpoint())
@@ -65,13 +67,19 @@ def main() -> None:
         f"streaming accuracy: default model, {args.sequences} generated sequences x {args.samples} windows "
         f"at {args.height}x{args.width} (seed {args.seed}), {n} windows scored, {args.threads} thread(s)"
     )
-    head = f"{'iters':>5} | {'cold EPE':>8} {'cold logmid':>11} {'cold ms':>7} | {'warm EPE':>8} {'warm logmid':>11} {'warm ms':>7}"
+    head = (
+        f"{'iters':>5} | {'cold EPE':>8} {'cold logmid':>11} {'cold ms':>7} | "
+        f"{'warm EPE':>8} {'warm logmid':>11} {'warm ms':>7}"
+    )
     print(head)
     print("-" * len(head))
     for it in args.iters:
         ce, cm, cs = run(model, seqs, it, False)
         we, wm, ws = run(model, seqs, it, True)
-        print(f"{it:5d} | {ce:8.3f} {cm:11.0f} {cs * 1e3:7.1f} | {we:8.3f} {wm:11.0f} {ws * 1e3:7.1f}", flush=True)
+        print(
+            f"{it:5d} | {ce:8.3f} {cm:11.0f} {cs * 1e3:7.1f} | {we:8.3f} {wm:11.0f} {ws * 1e3:7.1f}",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

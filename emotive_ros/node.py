@@ -363,8 +363,8 @@ class EmotiveNode(Node):
         self.get_logger().info(f"subscribed to {self._event_sub.topic_name} ({type_name}, best effort)")
 
     def _on_events(self, msg: Any) -> None:
-        """Executor callback: hand the packet to the decode thread (decoding off the executor thread,
-        so the executor keeps taking packets from DDS while a window is cut; numba decodes without the GIL)."""
+        """Executor callback: hand the packet to the decode thread (decoding off the executor thread, so
+        the executor keeps taking packets from DDS while a window is cut; numba decodes without the GIL)."""
         with self._inbox_cond:
             if len(self._inbox) == self._inbox.maxlen:
                 self.counters.inbox_dropped += 1  # the deque drops the oldest packet itself
@@ -508,7 +508,8 @@ class EmotiveNode(Node):
 
         stamp, frame = out.job.stamp_ns, out.job.frame_id
         pubs = self._pubs
-        want_flow, want_mid = pubs["flow"].get_subscription_count(), pubs["motion_in_depth"].get_subscription_count()
+        want_flow = pubs["flow"].get_subscription_count()
+        want_mid = pubs["motion_in_depth"].get_subscription_count()
         if want_flow or want_mid:
             steps = out.sub_steps(int(self._p("sub_steps")))
             for t_ns, flow, mid in steps:
@@ -516,13 +517,14 @@ class EmotiveNode(Node):
                     pubs["flow"].publish(images.flow_msg(flow, t_ns, frame))
                 if want_mid:
                     pubs["motion_in_depth"].publish(images.motion_in_depth_msg(mid, t_ns, frame))
-        if pubs["trajectory"].get_subscription_count() and getattr(out.motion, "control_points", None) is not None:
+        m = out.motion
+        if pubs["trajectory"].get_subscription_count() and getattr(m, "control_points", None) is not None:
             from msg_adapters.trajectory import trajectory_msg
 
-            m, t0_ns = out.motion, stamp - out.job.window.window_us * 1000
-            pubs["trajectory"].publish(
-                trajectory_msg(m.control_points, m.knots, m.weights, m.degree, out.job.window.window_us, t0_ns, frame)
-            )
+            dt_us = out.job.window.window_us
+            t0_ns = stamp - dt_us * 1000
+            traj = trajectory_msg(m.control_points, m.knots, m.weights, m.degree, dt_us, t0_ns, frame)
+            pubs["trajectory"].publish(traj)
         if pubs["flow_vis"].get_subscription_count():
             pubs["flow_vis"].publish(images.flow_bgr8_msg(out.flow, stamp, frame))
         if pubs["mid_vis"].get_subscription_count():

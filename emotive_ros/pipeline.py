@@ -403,7 +403,9 @@ class Pipeline:
         st.inferences += 1
         st.inference_last_s = dt
         st.inference_total_s += dt
-        return WindowOutput(job=job, flow=flow, motion_in_depth=mid, empty=False, inference_s=dt, motion=motion)
+        return WindowOutput(
+            job=job, flow=flow, motion_in_depth=mid, empty=False, inference_s=dt, motion=motion
+        )
 
     def run(self, msgs: Iterable[Any]) -> Iterator[WindowOutput]:
         """Offline: feed every message in order and process each job at once."""

@@ -12,7 +12,6 @@ oldest beyond it (counted).
 from __future__ import annotations
 
 import bisect
-
 from collections import deque
 from dataclasses import dataclass, field
 

@@ -103,9 +103,12 @@ def image_to_trajectory(msg: Any) -> TrajectoryImage:
     data = _data_bytes(msg.data)
     if int(msg.step) != width * channels * 4 or data.size != height * width * channels * 4:
         raise ImageFormatError(
-            f"trajectory Image: {data.size} bytes, step {msg.step} do not fit {height}x{width}x{channels} float32"
+            f"trajectory Image: {data.size} bytes, step {msg.step} do not fit "
+            f"{height}x{width}x{channels} float32"
         )
-    arr = data.view(np.dtype("f4").newbyteorder(">" if msg.is_bigendian else "<")).reshape(height, width, channels)
+    arr = data.view(np.dtype("f4").newbyteorder(">" if msg.is_bigendian else "<")).reshape(
+        height, width, channels
+    )
     arr = arr.astype(np.float32)
     degree = int(round(float(arr[0, 0, 0])))
     n = (channels - degree - 3) // 4
@@ -117,5 +120,7 @@ def image_to_trajectory(msg: Any) -> TrajectoryImage:
     weights = t[..., channels - n :]
     stamp = msg.header.stamp
     return TrajectoryImage(
-        int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec), float(arr[0, 0, 1]), Trajectory(ctrl, weights, knots, degree)
+        int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec),
+        float(arr[0, 0, 1]),
+        Trajectory(ctrl, weights, knots, degree),
     )

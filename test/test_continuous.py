@@ -73,7 +73,14 @@ def test_trajectory_message_round_trips(backend: str) -> None:
     motion = make_motion(1)
     t0_ns = 1_700_000_000_000_000_000
     msg = trajectory_msg(
-        motion.control_points, motion.knots, motion.weights, P, DT_US, t0_ns, "cam", backend  # type: ignore[arg-type]
+        motion.control_points,
+        motion.knots,
+        motion.weights,
+        P,
+        DT_US,
+        t0_ns,
+        "cam",
+        backend,  # type: ignore[arg-type]
     )
     assert msg.encoding == f"32FC{4 * N + P + 3}" and (msg.height, msg.width) == (H, W)
     traj = image_to_trajectory(msg)

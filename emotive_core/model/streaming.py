@@ -82,7 +82,9 @@ def forward_splat(values: Tensor, disp: Tensor) -> Tensor:
         if not bool(hit.any()):
             continue
         acc[:, hit] /= cnt[hit]
-        near = distance_transform_edt(~hit.reshape(h, w).cpu().numpy(), return_distances=False, return_indices=True)
+        near = distance_transform_edt(
+            ~hit.reshape(h, w).cpu().numpy(), return_distances=False, return_indices=True
+        )
         flat = torch.from_numpy(np.ascontiguousarray(near[0] * w + near[1]).reshape(-1)).to(values.device)
         out[i] = acc[:, flat].reshape(c, h, w)
     return out
