@@ -248,7 +248,8 @@ def main() -> None:
     run_node(MeanDisplacementPredictor(), packets[:300], {})  # warm-up: numba, imports, DDS discovery
     print(
         f"emotive_node benchmark: {W}x{H}, {WINDOW_MS} ms windows, 1 ms evt3 packets, "
-        f"{args.rate / 1e6:g} M ev/s, {args.seconds:g} s per row, every output subscribed; realtime = {REALTIME.name} {rt}"
+        f"{args.rate / 1e6:g} M ev/s, {args.seconds:g} s per row, every output subscribed; "
+        f"realtime = {REALTIME.name} {rt}"
     )
     head = (
         f"{'row':14} {'busy':>4} {'windows':>7} {'publ':>4} {'drop':>4} {'lost':>4} {'lat med':>8} "
@@ -281,7 +282,8 @@ def main() -> None:
             print(
                 f"{name:14} {'yes' if busy else 'no':>4} {r['completed']:7d} {r['published']:4d} "
                 f"{r['dropped']:4d} {r['lost_packets']:4d} {r['lat_med'] * 1e3:6.0f}ms "
-                f"{r['lat_max'] * 1e3:6.0f}ms {r['rtf']:5.2f} {r['cpu_per_window'] * 1e3:6.1f}ms {r['cpu_share'] * 100:4.0f}% {r['rss']:7.0f} "
+                f"{r['lat_max'] * 1e3:6.0f}ms {r['rtf']:5.2f} {r['cpu_per_window'] * 1e3:6.1f}ms "
+                f"{r['cpu_share'] * 100:4.0f}% {r['rss']:7.0f} "
                 f"{bare * 1e3:5.0f}ms",
                 flush=True,
             )
@@ -290,7 +292,8 @@ def main() -> None:
         "lat: last packet of a window published -> flow received (same process); "
         "RTF: sensor span / arrival span\n"
         "CPU/win: CPU time of the node's threads (executor, decode, inference) per completed window; "
-        "CPU: their\nshare of one core; lost: best-effort packets the node never took; bare: predict() alone, one window"
+        "CPU: their\nshare of one core; lost: best-effort packets the node never took; "
+        "bare: predict() alone, one window"
     )
 
 
