@@ -353,7 +353,7 @@ class EmotiveNode(Node):
             )
             return
         self._event_sub = self.create_subscription(
-            msg_cls, self._p("event_topic"), self._on_events, EVENT_QOS
+            msg_cls, self._p("event_topic"), self._queue_events, EVENT_QOS
         )
         self.event_type = type_name
         if self._detect_timer is not None:
@@ -362,7 +362,7 @@ class EmotiveNode(Node):
             self._detect_timer = None
         self.get_logger().info(f"subscribed to {self._event_sub.topic_name} ({type_name}, best effort)")
 
-    def _on_events(self, msg: Any) -> None:
+    def _queue_events(self, msg: Any) -> None:
         """Executor callback: hand the packet to the decode thread (decoding off the executor thread, so
         the executor keeps taking packets from DDS while a window is cut; numba decodes without the GIL)."""
         with self._inbox_cond:
@@ -381,12 +381,15 @@ class EmotiveNode(Node):
                 msg, received = self._inbox.popleft()
                 self._decoding = True
             try:
-                self._feed_msg(msg, received)
+                self._on_events(msg, received)
             finally:
                 with self._inbox_cond:
                     self._decoding = False
 
-    def _feed_msg(self, msg: Any, received: float) -> None:
+    def _on_events(self, msg: Any, received: float | None = None) -> None:
+        """Decode and window one event message (decode thread); `received`: its arrival, monotonic s."""
+        if received is None:
+            received = time.monotonic()
         resets = self.pipeline.windower.stats.resets
         try:
             with self._feed_lock:
