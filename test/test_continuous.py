@@ -105,3 +105,83 @@ def test_trajectory_layout_is_documented_order() -> None:
     np.testing.assert_array_equal(arr[2, 3, 2 + 2 * N : 2 + 2 * N + N + P + 1], motion.knots[:, 2, 3])
     np.testing.assert_array_equal(arr[2, 3, -N:], motion.weights[:, 2, 3])
     assert torch.is_tensor(image_to_trajectory(msg).trajectory.control_points)
+
+
+@pytest.mark.ros
+def test_node_publishes_sub_steps_and_the_trajectory(ros_context: object) -> None:
+    """The node with sub_steps 3: three flows per window at t0 + j dt / 3, and a trajectory message
+    whose helper gives the same flows (the node's worker publishes; a helper node receives)."""
+    import time
+
+    import rclpy
+    from event_camera_msgs.msg import EventPacket
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import Image
+
+    from emotive_core.events import EVENT_DTYPE
+    from emotive_ros.node import EmotiveNode
+    from msg_adapters.images import header, image_to_flow
+    from msg_adapters.mono import encode_mono
+
+    motion = make_motion(3)
+
+    class Fixed:
+        def predict(self, *args: object, **kw: object) -> Motion3D:
+            return motion
+
+    node = EmotiveNode(
+        predictor=Fixed(),
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("window_ms", value=10),
+            Parameter("event_type", value="event_camera_msgs/msg/EventPacket"),
+            Parameter("sub_steps", value=3),
+        ],
+    )
+    helper = rclpy.create_node("sub_step_helper", context=ros_context)
+    got: dict[str, list] = {"flow": [], "trajectory": []}
+    for name in got:
+        helper.create_subscription(Image, f"/emotive_node/{name}", got[name].append, 10)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    ex.add_node(helper)
+    try:
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not all(
+            node._pubs[n].get_subscription_count() for n in got
+        ):
+            ex.spin_once(timeout_sec=0.05)
+        for k in range(35):  # 1 ms packets: windows [10, 20) and [20, 30) ms complete
+            ev = np.zeros(H, EVENT_DTYPE)
+            ev["t"] = 1_000_000 + k * 1000 + np.arange(H)
+            ev["x"], ev["y"] = 3, np.arange(H)
+            data, base = encode_mono(ev)
+            node._on_events(
+                EventPacket(
+                    header=header(10**18 + k * 10**6, "cam"),
+                    height=H,
+                    width=W,
+                    seq=k,
+                    time_base=base,
+                    encoding="mono",
+                    is_bigendian=False,
+                    events=np.asarray(data, np.uint8).tobytes(),
+                )
+            )
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and (len(got["flow"]) < 6 or len(got["trajectory"]) < 2):
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        ex.shutdown()
+        helper.destroy_node()
+        node.destroy_node()
+    assert len(got["flow"]) == 6 and len(got["trajectory"]) == 2
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got["flow"]]
+    dt_ns = 10 * 10**6
+    t0 = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got["trajectory"]]
+    assert stamps == [t + j * dt_ns // 3 for t in t0 for j in (1, 2, 3)]
+    traj = image_to_trajectory(got["trajectory"][0])
+    for j, msg in enumerate(got["flow"][:3], start=1):
+        np.testing.assert_allclose(image_to_flow(msg), traj.flow_at(j / 3), atol=1e-5)
+        np.testing.assert_allclose(image_to_flow(msg), motion.flow_at(j / 3), atol=1e-5)
