@@ -148,9 +148,7 @@ def test_node_publishes_sub_steps_and_the_trajectory(ros_context: object) -> Non
     ex.add_node(helper)
     try:
         deadline = time.monotonic() + 10
-        while time.monotonic() < deadline and not all(
-            node._pubs[n].get_subscription_count() for n in got
-        ):
+        while time.monotonic() < deadline and not all(node._pubs[n].get_subscription_count() for n in got):
             ex.spin_once(timeout_sec=0.05)
         for k in range(35):  # 1 ms packets: windows [10, 20) and [20, 30) ms complete
             ev = np.zeros(H, EVENT_DTYPE)
