@@ -63,10 +63,11 @@ def prepare_inputs(
     t0, dt = int(t_start_us), int(window_us)
     if dt <= 0:
         raise InputsError(f"window_us={window_us}; expected > 0 us")
-    prev = _in_window(events_prev, t0 - dt, t0)
     curr = _in_window(events_curr, t0, t0 + dt)
     size = (height, width)
-    vp = event_voxel(prev, size, t0 - dt, t0, cfg.num_bins) if with_prev else None
+    vp = None
+    if with_prev:
+        vp = event_voxel(_in_window(events_prev, t0 - dt, t0), size, t0 - dt, t0, cfg.num_bins)
     kx = ky = dens = None
     if not cfg.temporal:
         vc = event_voxel(curr, size, t0, t0 + dt, cfg.num_bins)
