@@ -14,8 +14,9 @@ Per window `[t0, t0 + dt)` after the first:
 - a cold start (exactly `Emotive.predict`) on the first window and after a reset: a time jump
   backwards, a gap (`t0 - t0_prev > dt`: the windows neither touch nor overlap), another sensor
   size, window length or input scale, or `reset()`.
-Iterations: `iters=None` runs the model's default (`cfg.iters`) on cold windows and `warm_iters` on
-warm ones (chosen from the table of docs/benchmarks.md, "Streaming"); an explicit `iters` runs on both.
+Iterations: as `Emotive.predict` (`iters=None`: the model's `cfg.iters`). docs/benchmarks.md
+("Streaming") has the accuracy against iterations, cold and warm, from which the real-time profile's
+count is chosen.
 """
 
 from __future__ import annotations
@@ -39,8 +40,6 @@ from emotive_core.model.inference import (
 from emotive_core.model.inputs import collate, prepare_inputs
 from emotive_core.nurbs import Trajectory
 
-#: GRU iterations of a warm-started window when none are asked for (docs/benchmarks.md "Streaming").
-WARM_ITERS = 3
 #: Warm start off by default: measured worse for the embedded default model (docs/benchmarks.md
 #: "Streaming": EPE 2.13 warm vs 1.49 cold px); it was trained from P = 0 only, E-RAFT with warm starts.
 WARM_DEFAULT = False
@@ -109,12 +108,9 @@ class StreamingEmotive:
     event stream, called in stream order from one thread.
     """
 
-    def __init__(self, model: Emotive, warm: bool = WARM_DEFAULT, warm_iters: int = WARM_ITERS) -> None:
-        if warm_iters < 1:
-            raise PredictError(f"warm_iters={warm_iters}; expected >= 1")
+    def __init__(self, model: Emotive, warm: bool = WARM_DEFAULT) -> None:
         self.model = model
         self.warm = bool(warm)
-        self.warm_iters = int(warm_iters)
         self.stats = StreamStats()
         self._key: tuple | None = None
         self._cache: OrderedDict[int, tuple[Tensor, Tensor]] = OrderedDict()  # t0 -> (voxel, fmap)
@@ -173,14 +169,13 @@ class StreamingEmotive:
             batch["voxel_prev"], fmap_prev = cached
             self.stats.features_reused += 1
         warm = self.warm and self._last is not None
-        n_iter = iters if iters is not None else (self.warm_iters if warm else None)
         with torch.inference_mode():
             free0 = None
             if warm:
                 assert self._last is not None
                 free0 = warm_start(self._last[1], (t0 - self._last[0]) / dt, self.model.net.degree)
             outs, state = self.model.net.refine(
-                batch, n_iter, all_outputs=False, fmap_prev=fmap_prev, free_init=free0
+                batch, iters, all_outputs=False, fmap_prev=fmap_prev, free_init=free0
             )
             out = outs[-1]
             if size != (height, width):
