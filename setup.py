@@ -20,8 +20,25 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.py")),
     ],
-    install_requires=["setuptools"],
-    zip_safe=True,
+    # pip names of the runtime dependencies (versions: constraints.txt); ROS packages come from
+    # package.xml / rosdep, not pip
+    install_requires=[
+        "setuptools",
+        "numpy",
+        "scipy",
+        "torch",
+        "pyyaml",
+        "numba",
+        "matplotlib",
+        "pillow",
+        "tqdm",
+        "h5py",
+        "hdf5plugin",
+        "rosbags",
+        "mcap",
+        "mcap-ros2-support",
+    ],
+    zip_safe=False,  # the weights and configs are read as files
     maintainer="emotive_ros developers",
     maintainer_email="emotive-ros@users.noreply.github.com",
     description="EMoTive (ICCV 2025) event-based optical flow, motion in depth and scene flow for ROS 2.",
@@ -29,8 +46,8 @@ setup(
     python_requires=">=3.10",
     entry_points={
         "console_scripts": [
-            "emotive_node = emotive_ros.node:main",
-            "emotive-node = emotive_ros.node:main",
+            "emotive_node = emotive_ros.node_cli:main",
+            "emotive-node = emotive_ros.node_cli:main",
             "emotive-bag = emotive_ros.bag_tool:main",
             "emotive-demo = emotive_ros.demo:main",
             "emotive-model = emotive_core.model.cli:main",

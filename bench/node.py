@@ -92,7 +92,9 @@ def run_node(predictor, packets, iters: int | None) -> dict[str, float]:
         Parameter("event_type", value="event_camera_msgs/msg/EventPacket"),
         Parameter("iterations", value=iters or 0),
     ]
-    node = EmotiveNode(predictor=predictor, context=ctx, parameter_overrides=params)
+    node = EmotiveNode(
+        predictor=predictor, context=ctx, parameter_overrides=params, namespace="/event_camera"
+    )
     helper = rclpy.create_node("bench_helper", context=ctx)
     pub = helper.create_publisher(EventPacket, "/event_camera/events", EVENT_QOS)
     arrivals: dict[int, float] = {}
@@ -100,9 +102,13 @@ def run_node(predictor, packets, iters: int | None) -> dict[str, float]:
     def on_flow(msg: Image) -> None:
         arrivals[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = time.perf_counter()
 
-    helper.create_subscription(Image, "/emotive_node/flow", on_flow, OUTPUT_QOS)
-    helper.create_subscription(Image, "/emotive_node/motion_in_depth", lambda m: None, OUTPUT_QOS)
-    helper.create_subscription(PointCloud2, "/emotive_node/scene_flow", lambda m: None, OUTPUT_QOS)
+    helper.create_subscription(Image, "/event_camera/emotive_node/flow", on_flow, OUTPUT_QOS)
+    helper.create_subscription(
+        Image, "/event_camera/emotive_node/motion_in_depth", lambda m: None, OUTPUT_QOS
+    )
+    helper.create_subscription(
+        PointCloud2, "/event_camera/emotive_node/scene_flow", lambda m: None, OUTPUT_QOS
+    )
     # the node and the measuring subscriber spin on separate executors (threads), so that receiving
     # ~11 MB of outputs per window does not delay the node's event callbacks
     executor = SingleThreadedExecutor(context=ctx)

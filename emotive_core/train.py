@@ -23,7 +23,9 @@ import io
 import json
 import math
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -457,6 +459,26 @@ def _write_logs(out: Path, train_rows: list[dict[str, Any]], val_rows: list[dict
         save_loss_curves(out / "loss_curve.png", curves, panels)
 
 
+# ------------------------------------------------------------------------------------------ Ctrl-C
+def _catch_sigint() -> tuple[threading.Event, Any]:
+    """(flag, restore): the first SIGINT sets `flag` (training stops after the current step and
+    saves) and hands SIGINT back to the previous handler, so a second Ctrl-C interrupts at once.
+    Outside the main thread nothing is installed."""
+    flag = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        return flag, lambda: None
+    previous = signal.getsignal(signal.SIGINT)
+
+    def on_sigint(signum: int, frame: Any) -> None:
+        flag.set()
+        signal.signal(signal.SIGINT, previous)
+        print("emotive-train: Ctrl-C: stopping after this step and saving (Ctrl-C again to abort)",
+              file=sys.stderr, flush=True)
+
+    signal.signal(signal.SIGINT, on_sigint)
+    return flag, lambda: signal.signal(signal.SIGINT, previous)
+
+
 # ------------------------------------------------------------------------------------------ checkpoints
 def _save(out: Path, model: nn.Module, cfg: TrainConfig, opt: torch.optim.Optimizer,
           sched: torch.optim.lr_scheduler.LRScheduler, step: int, elapsed_s: float, final: bool) -> Path:
@@ -637,46 +659,58 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
                         float(cfg.loss.get("lambda_t", LAMBDA_T)))
 
     stopped = step >= stop_at
-    while not stopped:
-        epoch, within = divmod(step, per_epoch)
-        sampler.set_epoch(epoch, start=within * bs)
-        ds.set_epoch(epoch)
-        for batch in loader:
-            inputs, targets = split_batch(batch, env.device)
-            outputs = model(inputs, iters=cfg.run.iters)
-            loss, parts = compute_loss(outputs, targets, cfg.loss)
-            if not torch.isfinite(loss):
-                raise TrainError(f"step {step + 1}: the loss is {float(loss)}; parts {parts}")
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            gnorm = math.nan
-            if cfg.optim.clip_grad_norm > 0:
-                gnorm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.clip_grad_norm))
-            lr = float(sched.get_last_lr()[0])
-            opt.step()
-            sched.step()
-            step += 1
-            last_loss = float(loss.detach())
-            if env.is_main:
-                train_rows.append({"step": step, "epoch": epoch, "lr": lr, "loss": last_loss,
-                                   **{f"loss_{k}": v for k, v in parts.items()}, "grad_norm": gnorm,
-                                   "elapsed_s": elapsed_before + time.monotonic() - t_begin})
-                if bar is not None:
-                    bar.update(1)
-                    if step % max(1, cfg.run.log_every) == 0 or step == stop_at:
-                        bar.set_postfix(loss=f"{last_loss:.4g}", lr=f"{lr:.2e}")
-            over = budget_s is not None and time.monotonic() - t_begin > budget_s
-            if budget_s is not None and _any_rank(over, env) and step < stop_at:
-                reason = "time_budget"
-                stopped = True
-            if step >= stop_at:
-                stopped = True
-            if stopped:
-                break
-            if cfg.run.val_every > 0 and step % cfg.run.val_every == 0:
-                run_val()
-            if cfg.run.checkpoint_every > 0 and step % cfg.run.checkpoint_every == 0:
-                checkpoint(final=False)
+    interrupt, restore_sigint = _catch_sigint()
+    try:
+        while not stopped:
+            epoch, within = divmod(step, per_epoch)
+            sampler.set_epoch(epoch, start=within * bs)
+            ds.set_epoch(epoch)
+            for batch in loader:
+                inputs, targets = split_batch(batch, env.device)
+                outputs = model(inputs, iters=cfg.run.iters)
+                loss, parts = compute_loss(outputs, targets, cfg.loss)
+                if not torch.isfinite(loss):
+                    raise TrainError(f"step {step + 1}: the loss is {float(loss)}; parts {parts}")
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                gnorm = math.nan
+                if cfg.optim.clip_grad_norm > 0:
+                    gnorm = float(torch.nn.utils.clip_grad_norm_(model.parameters(),
+                                                                 cfg.optim.clip_grad_norm))
+                lr = float(sched.get_last_lr()[0])
+                opt.step()
+                sched.step()
+                step += 1
+                last_loss = float(loss.detach())
+                if env.is_main:
+                    train_rows.append({"step": step, "epoch": epoch, "lr": lr, "loss": last_loss,
+                                       **{f"loss_{k}": v for k, v in parts.items()}, "grad_norm": gnorm,
+                                       "elapsed_s": elapsed_before + time.monotonic() - t_begin})
+                    if bar is not None:
+                        bar.update(1)
+                        if step % max(1, cfg.run.log_every) == 0 or step == stop_at:
+                            bar.set_postfix(loss=f"{last_loss:.4g}", lr=f"{lr:.2e}")
+                over = budget_s is not None and time.monotonic() - t_begin > budget_s
+                if budget_s is not None and _any_rank(over, env) and step < stop_at:
+                    reason = "time_budget"
+                    stopped = True
+                if _any_rank(interrupt.is_set(), env):
+                    reason = "interrupted"  # Ctrl-C: the checkpoint below keeps the steps done so far
+                    stopped = True
+                if step >= stop_at:
+                    stopped = True
+                if stopped:
+                    break
+                if cfg.run.val_every > 0 and step % cfg.run.val_every == 0:
+                    run_val()
+                if cfg.run.checkpoint_every > 0 and step % cfg.run.checkpoint_every == 0:
+                    checkpoint(final=False)
+    except RuntimeError:  # a Ctrl-C in the terminal also stops the DataLoader workers
+        if not interrupt.is_set():
+            raise
+        reason = "interrupted"
+    finally:
+        restore_sigint()
     if reason == "steps":
         run_val()
     checkpoint(final=reason == "steps" or reason == "time_budget")

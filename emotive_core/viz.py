@@ -8,13 +8,13 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 
-import flow_vis
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
+from emotive_core.colour_wheel import flow_to_rgb  # the one flow colour map
 from emotive_core.errors import EmotiveError
 from emotive_core.io_utils import atomic_write
 
@@ -42,36 +42,6 @@ def _as_hw2(flow: np.ndarray, name: str = "flow") -> np.ndarray:
     if a.ndim != 3 or a.shape[-1] != 2:
         raise VizError(f"{name} must be [2, H, W] or [H, W, 2], got shape {tuple(np.shape(flow))}")
     return a
-
-
-def flow_to_rgb(
-    flow: np.ndarray, max_magnitude: float | None = None, valid: np.ndarray | None = None
-) -> np.ndarray:
-    """Optical flow (pixels) -> uint8 `[H, W, 3]` with the Middlebury colour wheel (flow_vis).
-
-    `flow` is `[2, H, W]` or `[H, W, 2]`; `max_magnitude` (pixels) is the radius of the wheel so
-    that prediction and ground truth share one scale (default: the largest finite magnitude).
-    Pixels outside `valid` (`[H, W]` bool) or non-finite are black.
-    """
-    f = _as_hw2(flow)
-    ok = np.all(np.isfinite(f), axis=-1)
-    if valid is not None:
-        v = np.asarray(valid, dtype=bool)
-        if v.shape != ok.shape:
-            raise VizError(f"valid mask shape {v.shape} does not match flow {ok.shape}")
-        ok &= v
-    f = np.where(ok[..., None], f, 0.0)
-    mag = np.linalg.norm(f, axis=-1)
-    if max_magnitude is None:
-        max_magnitude = float(mag.max()) if mag.size else 0.0
-    scale = max(float(max_magnitude), 1e-6)
-    # flow_uv_to_colors expects |(u, v)| <= 1: clip longer vectors to the wheel's rim.
-    shrink = np.minimum(1.0, scale / np.maximum(mag, 1e-12))
-    u = f[..., 0] * shrink / scale
-    w = f[..., 1] * shrink / scale
-    rgb = flow_vis.flow_uv_to_colors(u, w)
-    rgb[~ok] = 0
-    return rgb
 
 
 def mid_to_rgb(

@@ -40,6 +40,12 @@ class PlayOptions:
     topics: tuple[str, ...] | None = None
     wait_for_subscribers_s: float = 0.0
     duration_s: float | None = None
+    wait_for_node: str | None = None  # full node name (/ns/name) that must subscribe to the event topics
+    wait_for_count: int = 1  # subscribers each event topic must have
+    clock_hz: float = (
+        0.0  # > 0: publish /clock (bag time) at this rate of bag time, like ros2 bag play --clock
+    )
+    remap: tuple[tuple[str, str], ...] = ()  # (bag topic, published topic)
 
     def __post_init__(self) -> None:
         if not (self.rate >= 0.0) or self.rate > 1000.0:
@@ -50,6 +56,18 @@ class PlayOptions:
             raise PlayError(f"loop must be >= 0 (0 = forever), got {self.loop}")
         if self.duration_s is not None and not self.duration_s > 0:
             raise PlayError(f"duration must be > 0 s, got {self.duration_s}")
+        if self.wait_for_count < 1:
+            raise PlayError(f"wait-for-count must be >= 1, got {self.wait_for_count}")
+        if self.wait_for_node is not None and not self.wait_for_node.startswith("/"):
+            raise PlayError(
+                "wait-for-node must be a full node name like /event_camera/emotive_node, "
+                f"got {self.wait_for_node!r}"
+            )
+        if not self.clock_hz >= 0:
+            raise PlayError(f"clock rate must be >= 0 Hz, got {self.clock_hz}")
+        for old, new in self.remap:
+            if not (old.startswith("/") and new.startswith("/")):
+                raise PlayError(f"remap {old}:={new}: both topics must be absolute (/name)")
 
 
 @dataclass
@@ -116,6 +134,10 @@ def play_bag(
             Node("emotive_bag_player", context=context) if context is not None else Node("emotive_bag_player")
         )
     store = get_typestore()
+    renamed = dict(opts.remap)
+    unknown = [old for old in renamed if old not in names]
+    if unknown:
+        raise BagError(f"remap: topics {unknown} are not in the bag (topics: {', '.join(names) or 'none'})")
     summary = PlaySummary(published={t: 0 for t in chosen})
     t_wall0 = time.monotonic()
     try:
@@ -123,14 +145,19 @@ def play_bag(
         for t in chosen:
             info = names[t]
             pubs[t] = node.create_publisher(
-                rclpy_class(info.msgtype), t, _qos(event_kind(info.msgtype) is not None)
+                rclpy_class(info.msgtype), renamed.get(t, t), _qos(event_kind(info.msgtype) is not None)
             )
+        clock_pub = None
+        if opts.clock_hz > 0:
+            from rosgraph_msgs.msg import Clock
+
+            clock_pub = node.create_publisher(Clock, "/clock", 10)
         if opts.wait_for_subscribers_s > 0:
             deadline = time.monotonic() + opts.wait_for_subscribers_s
             events = [t for t in chosen if names[t].is_event_topic] or chosen
-            while time.monotonic() < deadline and not all(pubs[t].get_subscription_count() for t in events):
+            while time.monotonic() < deadline and not all(_subscribed(node, pubs[t], opts) for t in events):
                 time.sleep(0.05)
-            time.sleep(0.2)  # let discovery settle on both sides
+            time.sleep(1.0)  # let discovery settle on both sides (best-effort data before that is lost)
         passes = 0
         while opts.loop == 0 or passes < opts.loop:
             with open_bag(bag) as reader:
@@ -138,6 +165,7 @@ def play_bag(
                 cdr = bool(getattr(reader, "is2", True))
                 t_first: int | None = None
                 t_wall_start = None
+                last_clock: int | None = None
                 for conn, t_bag, raw in reader.messages(connections=conns):
                     if t_first is None:
                         t_first = t_bag
@@ -152,6 +180,11 @@ def play_bag(
                         delay = t_wall_start + rel / opts.rate - time.monotonic()
                         if delay > 0:
                             time.sleep(delay)
+                    if clock_pub is not None and (
+                        last_clock is None or t_bag - last_clock >= 1e9 / opts.clock_hz
+                    ):
+                        clock_pub.publish(_clock_msg(t_bag))
+                        last_clock = t_bag
                     if cdr:
                         data = bytes(raw)
                     else:  # ROS 1: decode and re-serialise to CDR
@@ -170,6 +203,33 @@ def play_bag(
     return summary
 
 
+def _subscribed(node: Any, pub: Any, opts: PlayOptions) -> bool:
+    """`pub` has `wait_for_count` subscribers (and one of them is `wait_for_node`, if given)."""
+    if pub.get_subscription_count() < opts.wait_for_count:
+        return False
+    if opts.wait_for_node is None:
+        return True
+    for info in node.get_subscriptions_info_by_topic(pub.topic_name):
+        ns = info.node_namespace.rstrip("/")
+        if f"{ns}/{info.node_name}" == opts.wait_for_node:
+            return True
+    return False
+
+
+def _clock_msg(t_ns: int) -> Any:
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+
+    return Clock(clock=Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000))
+
+
+def _remap(text: str) -> tuple[str, str]:
+    old, sep, new = text.partition(":=")
+    if not sep or not old or not new:
+        raise argparse.ArgumentTypeError(f"expected OLD:=NEW, got {text!r}")
+    return old, new
+
+
 def add_play(sub: argparse._SubParsersAction) -> None:
     """The `play` subcommand of `emotive-bag`."""
     p = sub.add_parser("play", help="publish a bag's topics in real time with rclpy (events best effort)")
@@ -185,7 +245,35 @@ def add_play(sub: argparse._SubParsersAction) -> None:
         "--wait-for-subscribers",
         type=float,
         default=0.0,
-        help="wait up to this many seconds for subscribers on the event topic before playing",
+        help="wait up to this many seconds for subscribers on the event topic (default 0: no wait)",
+    )
+    p.add_argument(
+        "--wait-for-node",
+        default=None,
+        help="with --wait-for-subscribers: wait for this node (full name, /event_camera/emotive_node)",
+    )
+    p.add_argument(
+        "--wait-for-count",
+        type=int,
+        default=1,
+        help="with --wait-for-subscribers: subscribers needed (default 1)",
+    )
+    p.add_argument(
+        "--clock",
+        type=float,
+        nargs="?",
+        const=40.0,
+        default=0.0,
+        metavar="HZ",
+        help="publish /clock with the bag time (default off; --clock alone: 40 Hz, like ros2 bag play)",
+    )
+    p.add_argument(
+        "--remap",
+        type=_remap,
+        action="append",
+        default=[],
+        metavar="OLD:=NEW",
+        help="publish bag topic OLD as NEW (repeatable)",
     )
     p.set_defaults(func=run_play)
 
@@ -204,6 +292,10 @@ def run_play(args: argparse.Namespace) -> int:
         topics=tuple(topics) if topics is not None else None,
         wait_for_subscribers_s=args.wait_for_subscribers,
         duration_s=args.duration,
+        wait_for_node=args.wait_for_node,
+        wait_for_count=args.wait_for_count,
+        clock_hz=args.clock,
+        remap=tuple(args.remap),
     )
     ctx = Context()
     rclpy.init(context=ctx)
@@ -214,7 +306,9 @@ def run_play(args: argparse.Namespace) -> int:
     finally:
         if ctx.ok():
             rclpy.shutdown(context=ctx)
+    renamed = dict(opts.remap)
     for topic, n in sorted(s.published.items()):
-        print(f"published  {topic}: {n} messages")
+        shown = f"{topic} as {renamed[topic]}" if topic in renamed else topic
+        print(f"published  {shown}: {n} messages")
     print(f"passes     {s.passes} in {s.wall_s:.2f} s")
     return 0

@@ -608,7 +608,9 @@ def add_process(sub: argparse._SubParsersAction) -> None:
         help=f"comma-separated subset of {','.join(OUTPUT_NAMES)} (default {','.join(DEFAULT_OUTPUTS)})",
     )
     p.add_argument("--vis", action="store_true", help="also write flow_vis and mid_vis (bgr8)")
-    p.add_argument("--window-ms", type=int, default=100, help="window length in ms (paper: 100)")
+    p.add_argument(
+        "--window-ms", type=int, default=100, help="window length in ms (default 100, as in the paper)"
+    )
     p.add_argument("--hop-ms", type=int, default=0, help="hop between windows in ms; 0 = window")
     p.add_argument("--iterations", type=int, default=0, help="GRU iterations; 0 = the model's default (6)")
     p.add_argument("--input-scale", type=float, default=1.0, help="spatial scale of the model input, (0, 1]")

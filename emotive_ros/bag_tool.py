@@ -12,6 +12,7 @@ import argparse
 import signal
 import sys
 from collections.abc import Callable, Sequence
+from datetime import UTC
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,9 @@ class ExportError(EmotiveError):
 
 # ---------------------------------------------------------------- info
 def add_info(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("info", help="list the topics of a bag (type, message count), or sum up an event file")
+    p = sub.add_parser(
+        "info", help="a bag's duration, start, end and topics (type, message count), or sum up an event file"
+    )
     p.add_argument("bag", type=Path, help="ROS 1 .bag, rosbag2 folder (sqlite3 / mcap) or event file")
     p.add_argument("--sensor-size", default=None, metavar="HxW", help="event file without a sensor size")
     p.set_defaults(func=run_info)
@@ -43,12 +46,37 @@ def run_info(args: argparse.Namespace) -> int:
         return run_info_recording(args.bag, sensor_size_arg(args.sensor_size))
 
     topics = list_topics(args.bag)
+    print_time_span(args.bag)
     width = max([len(t.name) for t in topics] + [5])
     print(f"{'topic':<{width}}  {'messages':>8}  type")
     for t in topics:
         mark = "  (events)" if t.is_event_topic else ""
         print(f"{t.name:<{width}}  {t.count:>8}  {t.msgtype}{mark}")
     return 0
+
+
+def print_time_span(bag: Path) -> None:
+    """Print the bag's duration and first / last message times (UTC and ns since the epoch)."""
+    from datetime import datetime, timedelta
+
+    from msg_adapters.bags import open_bag
+
+    with open_bag(bag) as reader:
+        start, end = int(reader.start_time), int(reader.end_time) - 1  # rosbags: end_time is exclusive
+    if end < start:  # an empty bag
+        print("duration   0 s (no messages)")
+        return
+
+    def when(t_ns: int) -> str:
+        sec, ns = divmod(t_ns, 1_000_000_000)
+        utc = (datetime.fromtimestamp(sec, tz=UTC) + timedelta(microseconds=ns // 1000)).isoformat(
+            timespec="milliseconds"
+        )
+        return f"{utc} ({t_ns} ns)"
+
+    print(f"duration   {(end - start) / 1e9:.3f} s")
+    print(f"start      {when(start)}")
+    print(f"end        {when(end)}")
 
 
 # ---------------------------------------------------------------- export-events

@@ -32,6 +32,8 @@ from emotive_core.errors import EmotiveError
 __all__ = ["DemoError", "bev_figure", "main", "run_demo"]
 
 NODE_NAME = "emotive_node"
+CAMERA_NS = "/event_camera"  # the node runs in the camera's namespace (reads <ns>/events)
+NODE_FULL = f"{CAMERA_NS}/{NODE_NAME}"  # its outputs: <ns>/emotive_node/flow, ...
 
 
 class DemoError(EmotiveError):
@@ -105,11 +107,11 @@ def _read_outputs(bag: Path) -> tuple[dict[int, np.ndarray], dict[int, np.ndarra
     mids: dict[int, np.ndarray] = {}
     diag: dict[str, str] = {}
     with open_bag(bag) as reader:
-        if f"/{NODE_NAME}/flow" in names:
-            for m in iter_messages(reader, f"/{NODE_NAME}/flow"):
+        if f"{NODE_FULL}/flow" in names:
+            for m in iter_messages(reader, f"{NODE_FULL}/flow"):
                 flows[stamp_to_ns(m.msg.header.stamp)] = images.image_to_flow(m.msg)
-        if f"/{NODE_NAME}/motion_in_depth" in names:
-            for m in iter_messages(reader, f"/{NODE_NAME}/motion_in_depth"):
+        if f"{NODE_FULL}/motion_in_depth" in names:
+            for m in iter_messages(reader, f"{NODE_FULL}/motion_in_depth"):
                 mids[stamp_to_ns(m.msg.header.stamp)] = images.image_to_motion_in_depth(m.msg)
         if "/diagnostics" in names:
             for m in iter_messages(reader, "/diagnostics"):
@@ -172,14 +174,17 @@ def bev_figure(
     fig = Figure(figsize=(10, 5))
     axes = fig.subplots(1, 2)
     xlim = (float(x.min()) - 1.0, float(x.max()) + 1.0)
+    key_m = arrow_key_length(np.hypot(gt[0][sel], gt[2][sel]))
     for ax, sf, title in (
         (axes[0], pred, "scene flow: prediction"),
         (axes[1], gt, "scene flow: ground truth"),
     ):
         ax.scatter(x, z, s=2, c="0.6")
-        ax.quiver(
+        arrows = ax.quiver(
             x, z, sf[0][sel], sf[2][sel], angles="xy", scale_units="xy", scale=1.0, width=0.003, color="C3"
         )
+        # the arrows are drawn to the axes' scale (1 m of displacement = 1 m on the plot): the key says so
+        ax.quiverkey(arrows, 0.6, 0.95, key_m, f"{key_m:g} m per window", labelpos="E", coordinates="axes")
         ax.set_title(title)
         ax.set_xlabel("X (m, right)")
         ax.set_xlim(*xlim)
@@ -191,8 +196,19 @@ def bev_figure(
     save_figure(fig, path)
 
 
+def arrow_key_length(lengths: np.ndarray) -> float:
+    """A round arrow length (m) for the bird's-eye key: 1, 2 or 5 x 10^k near the 90th percentile."""
+    finite = lengths[np.isfinite(lengths) & (lengths > 0)]
+    ref = float(np.percentile(finite, 90)) if finite.size else 1.0
+    k = np.floor(np.log10(ref))
+    return float(min((m * 10.0**k for m in (1, 2, 5, 10)), key=lambda c: abs(np.log(c / ref))))
+
+
 def _pictures(out: Path, pair: dict[str, Any], depth: np.ndarray | None, K: np.ndarray) -> list[Path]:
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
+    from matplotlib.patches import Circle
 
     from emotive_core.scene_flow import metric_scene_flow
     from emotive_core.viz import flow_to_rgb, mid_to_rgb, save_figure
@@ -206,18 +222,40 @@ def _pictures(out: Path, pair: dict[str, Any], depth: np.ndarray | None, K: np.n
     t_s = pair["stamp_ns"] * 1e-9
 
     def side_by_side(
-        path: Path, left: np.ndarray, right: np.ndarray, titles: tuple[str, str], sup: str
+        path: Path, left: np.ndarray, right: np.ndarray, titles: tuple[str, str], sup: str, key: Any
     ) -> None:
-        fig = Figure(figsize=(9, 3.6))
-        for ax, img, title in zip(fig.subplots(1, 2), (left, right), titles, strict=True):
+        """Two pictures and, right of them, `key(fig, ax)`: the colour key."""
+        fig = Figure(figsize=(11, 3.6))
+        axes = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1, 1, 0.45]})
+        for ax, img, title in zip(axes[:2], (left, right), titles, strict=True):
             ax.imshow(img)
             ax.set_title(title)
             ax.set_xticks([])
             ax.set_yticks([])
+        key(fig, axes[2])
         fig.suptitle(sup)
         fig.tight_layout()
         save_figure(fig, path)
         written.append(path)
+
+    def wheel_key(fig: Any, ax: Any) -> None:
+        """The colour wheel itself: the colour of every flow vector up to the radius `scale` px."""
+        r = np.linspace(-1.2 * scale, 1.2 * scale, 121)
+        u, v = np.meshgrid(r, r)
+        ax.imshow(flow_to_rgb(np.stack([u, v]), scale), extent=(r[0], r[-1], r[-1], r[0]))
+        ax.add_patch(Circle((0, 0), scale, fill=False, lw=0.8, color="0.3"))
+        ax.set_title(f"key: flow (u, v), radius {scale:.1f} px", fontsize=9)
+        ax.set_xlabel("u (px, right)")
+        ax.set_ylabel("v (px, down)")
+
+    def mid_key(fig: Any, ax: Any) -> None:
+        """Colour bar of M (log scale, saturating at M = 1/2 and 2 as the pictures do)."""
+        limit = float(np.log(2.0))
+        bar = fig.colorbar(ScalarMappable(Normalize(-limit, limit), cmap="RdBu_r"), ax=ax, fraction=0.5)
+        ticks = np.log([0.5, 1 / np.sqrt(2), 1.0, np.sqrt(2), 2.0])
+        bar.set_ticks(ticks, labels=["0.5", "0.71", "1", "1.41", "2"])
+        bar.set_label("M = Z1 / Z0  (< 1 approaching, > 1 receding)")
+        ax.axis("off")
 
     side_by_side(
         out / "flow.png",
@@ -225,6 +263,7 @@ def _pictures(out: Path, pair: dict[str, Any], depth: np.ndarray | None, K: np.n
         flow_to_rgb(gt_flow, scale, fvalid),
         ("prediction", f"ground truth (wheel radius {scale:.1f} px)"),
         f"optical flow, window ending at {t_s:.2f} s",
+        wheel_key,
     )
     if pair["gt_mid"] is not None:
         mvalid = pair["mid_valid"]
@@ -234,6 +273,7 @@ def _pictures(out: Path, pair: dict[str, Any], depth: np.ndarray | None, K: np.n
             mid_to_rgb(pair["gt_mid"], valid=mvalid),
             ("prediction", "ground truth"),
             "motion in depth Z1/Z0 (ln M in +-ln 2; red receding, blue approaching)",
+            mid_key,
         )
         if depth is not None:
             valid = mvalid & np.isfinite(depth) & (depth > 0)
@@ -259,7 +299,7 @@ def run_demo(
     rate: float = 0.5,
     packet_us: int = 1000,
     iterations: int = 6,
-    input_scale: float = 1.0,
+    input_scale: float | str = "auto",
     checkpoint: str = "",
     domain_id: int | None = None,
     timeout_s: float = 480.0,
@@ -305,6 +345,8 @@ def run_demo(
         "-m",
         "emotive_ros.node",
         "--ros-args",
+        "-r",
+        f"__ns:={CAMERA_NS}",
         "-p",
         f"iterations:={iterations}",
         "-p",
@@ -326,14 +368,16 @@ def run_demo(
         str(rate),
         "--wait-for-subscribers",
         "60",
+        "--wait-for-node",
+        NODE_FULL,
     ]
     out_bag = out / "output_bag"
     topics = {
-        f"/{NODE_NAME}/flow": "sensor_msgs/msg/Image",
-        f"/{NODE_NAME}/motion_in_depth": "sensor_msgs/msg/Image",
-        f"/{NODE_NAME}/scene_flow": "sensor_msgs/msg/PointCloud2",
-        f"/{NODE_NAME}/flow_vis": "sensor_msgs/msg/Image",
-        f"/{NODE_NAME}/mid_vis": "sensor_msgs/msg/Image",
+        f"{NODE_FULL}/flow": "sensor_msgs/msg/Image",
+        f"{NODE_FULL}/motion_in_depth": "sensor_msgs/msg/Image",
+        f"{NODE_FULL}/scene_flow": "sensor_msgs/msg/PointCloud2",
+        f"{NODE_FULL}/flow_vis": "sensor_msgs/msg/Image",
+        f"{NODE_FULL}/mid_vis": "sensor_msgs/msg/Image",
         "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     }
     children: list[_Child] = []
@@ -379,7 +423,7 @@ def run_demo(
             if player.proc.returncode != 0:
                 raise DemoError(f"the player failed (code {player.proc.returncode}):\n{_tail(player.log)}")
             # let the node finish the queued windows: wait until no output arrived for 3 s
-            flow_topic = f"/{NODE_NAME}/flow"
+            flow_topic = f"{NODE_FULL}/flow"
             quiet_since = time.monotonic()
             last = -1
             while time.monotonic() - quiet_since < 3.0 and time.monotonic() < deadline:
@@ -400,7 +444,7 @@ def run_demo(
             rclpy.shutdown(context=ctx)
     written["output bag"] = out_bag
     written["logs"] = logs
-    if counts.get(f"/{NODE_NAME}/flow", 0) == 0:
+    if counts.get(f"{NODE_FULL}/flow", 0) == 0:
         raise DemoError(
             f"the node published no output (recorded: {counts}); node log {logs / 'node.log'}:\n"
             f"{_tail(logs / 'node.log')}"
@@ -476,8 +520,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--condition", default="day")
     p.add_argument("--rate", type=float, default=0.5, help="playback speed (lower if windows are dropped)")
     p.add_argument("--packet-us", type=int, default=1000, help="sensor time per EventPacket (drivers: ~1000)")
-    p.add_argument("--iterations", type=int, default=6, help="GRU iterations of the node (paper: 6)")
-    p.add_argument("--input-scale", type=float, default=1.0, help="model input scale (< 1: faster)")
+    p.add_argument(
+        "--iterations", type=int, default=6, help="GRU iterations of the node (default 6, as in the paper)"
+    )
+    p.add_argument(
+        "--input-scale",
+        default="auto",
+        help="model input scale 0.125..1 (< 1: faster), or auto: the checkpoint's training size (default)",
+    )
     p.add_argument("--checkpoint", default="", help="model checkpoint (default: the embedded model)")
     p.add_argument(
         "--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: private, from the pid)"

@@ -39,6 +39,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from emotive_core.errors import EmotiveError
+from emotive_ros import node_params
 from emotive_ros.pipeline import (
     Job,
     LoadedModel,
@@ -65,95 +66,37 @@ AUX_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryP
 #: The diagnostics WARN level reflects drops / errors / bad packets of this many recent seconds.
 RECENT_S = 10.0
 
+#: Graph poll period while the event type is unknown (s).
+DETECT_PERIOD_S = 0.02
+PARAMETERS = node_params.PARAMETERS  # the one table (emotive_ros/node_params.py)
 OUTPUT_TOPICS = ("flow", "motion_in_depth", "scene_flow", "flow_vis", "mid_vis")
 
 
-def _fp(lo: float, hi: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+#: rcl parameter type per `node_params.Param.kind` ("scale": a double or the string "auto").
+_ROS_TYPES = {
+    "bool": ParameterType.PARAMETER_BOOL,
+    "int": ParameterType.PARAMETER_INTEGER,
+    "float": ParameterType.PARAMETER_DOUBLE,
+    "str": ParameterType.PARAMETER_STRING,
+    "scale": ParameterType.PARAMETER_NOT_SET,
+}
 
 
-def _int(lo: int, hi: int) -> list[IntegerRange]:
-    return [IntegerRange(from_value=lo, to_value=hi, step=1)]
-
-
-def _event_type_names() -> tuple[str, ...]:
-    from msg_adapters.typestore import EVENT_MSG_TYPES
-
-    return tuple(sorted(name for name in EVENT_MSG_TYPES if "/msg/" in name))
-
-
-@dataclass(frozen=True)
-class _Param:
-    name: str
-    default: Any
-    description: str
-    read_only: bool = False
-    integer_range: list[IntegerRange] | None = None
-    floating_point_range: list[FloatingPointRange] | None = None
-
-    def descriptor(self) -> ParameterDescriptor:
-        ptype = {
-            bool: ParameterType.PARAMETER_BOOL,
-            int: ParameterType.PARAMETER_INTEGER,
-            float: ParameterType.PARAMETER_DOUBLE,
-            str: ParameterType.PARAMETER_STRING,
-        }[type(self.default)]
-        return ParameterDescriptor(
-            name=self.name,
-            type=ptype,
-            description=self.description,
-            read_only=self.read_only,
-            integer_range=self.integer_range or [],
-            floating_point_range=self.floating_point_range or [],
-        )
-
-
-PARAMETERS: tuple[_Param, ...] = (
-    _Param("event_topic", "/event_camera/events", "event input topic", read_only=True),
-    _Param(
-        "event_type",
-        "",
-        "event message type, e.g. event_camera_msgs/msg/EventPacket; '' = detect from the graph",
-        read_only=True,
-    ),
-    _Param("camera_info_topic", "/event_camera/camera_info", "CameraInfo topic ('' = none)", read_only=True),
-    _Param("depth_topic", "", "depth Image topic, 32FC1 m or 16UC1 mm ('' = none)", read_only=True),
-    _Param("window_ms", 100, "window length in ms (paper: 100)", integer_range=_int(1, 1000)),
-    _Param("hop_ms", 0, "hop between window starts in ms; 0 = window_ms", integer_range=_int(0, 1000)),
-    _Param("checkpoint", "", "model checkpoint (.pt); '' = the embedded default", read_only=True),
-    _Param("device", "auto", "torch device: auto, cpu, cuda, cuda:N", read_only=True),
-    _Param(
-        "num_threads",
-        0,
-        "torch CPU threads for inference; 0 = PyTorch's default (one per core)",
-        read_only=True,
-        integer_range=_int(0, 256),
-    ),
-    _Param(
-        "precision",
-        "fp32",
-        "inference precision: fp32, or bf16 (convolutions in bfloat16: faster on AMX / AVX512-BF16 CPUs)",
-        read_only=True,
-    ),
-    _Param(
-        "iterations", 0, "GRU refinement iterations; 0 = the model's default (6)", integer_range=_int(0, 64)
-    ),
-    _Param(
-        "input_scale",
-        1.0,
-        "spatial scale of the model input (< 1: faster)",
-        floating_point_range=_fp(0.125, 1.0),
-    ),
-    _Param(
-        "max_output_rate_hz",
-        0.0,
-        "at most this many outputs per second of sensor time; 0 = every window",
-        floating_point_range=_fp(0.0, 1000.0),
-    ),
-    _Param("frame_id", "", "frame_id of the outputs; '' = the input's"),
-    _Param("publish_empty", False, "windows without events: false = publish nothing, true = zero motion"),
-    _Param("queue_size", 2, "windows waiting for the model; the oldest is dropped", True, _int(1, 100)),
-)
+def _descriptor(p: node_params.Param) -> ParameterDescriptor:
+    """The rcl descriptor of a table entry (ranges shown by `ros2 param describe`)."""
+    d = ParameterDescriptor(
+        name=p.name,
+        type=_ROS_TYPES[p.kind],
+        description=p.description,
+        additional_constraints=f"allowed: {node_params.allowed(p)}",
+        read_only=p.read_only,
+        dynamic_typing=p.kind == "scale",
+    )
+    if p.kind == "int" and p.lo is not None:
+        d.integer_range = [IntegerRange(from_value=int(p.lo), to_value=int(p.hi), step=1)]
+    elif p.kind == "float" and p.lo is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(p.lo), to_value=float(p.hi), step=0.0)]
+    return d
 
 
 @dataclass
@@ -161,6 +104,7 @@ class _Counters:
     queued: int = 0
     dropped: int = 0  # windows dropped from the full queue
     no_subscriber: int = 0  # windows not processed: nobody subscribed to any output
+    packets_not_decoded: int = 0  # event messages skipped: nobody subscribed to any output
     published: int = 0
     errors: int = 0
     bad_packets: int = 0  # event messages dropped because they failed to decode or window
@@ -170,7 +114,11 @@ class _Counters:
 
 
 class EmotiveNode(Node):
-    """The EMoTive ROS 2 node. `predictor` / `decoder` may be injected (tests, benchmarks)."""
+    """The EMoTive ROS 2 node. `predictor` / `decoder` may be injected (tests, benchmarks).
+
+    Bad parameters raise `node_params.ParameterError` with one line naming the parameter and
+    its allowed values (`main` prints it and exits 2).
+    """
 
     def __init__(
         self,
@@ -181,13 +129,14 @@ class EmotiveNode(Node):
         **node_kwargs: Any,
     ) -> None:
         super().__init__(node_name, **node_kwargs)
-        for p in PARAMETERS:
-            self.declare_parameter(p.name, p.default, p.descriptor())
-        problem = self._validate({p.name: self.get_parameter(p.name).value for p in PARAMETERS})
-        if problem:
-            raise EmotiveError(f"emotive_node: invalid parameters: {problem}")
+        self._declare_parameters()
+        self._warned: set[str] = set()
 
+        self.model_input_size: tuple[int, int] | None = None  # (H, W) the checkpoint was trained at
         if predictor is None:
+            reason = node_params.check_device(self._p("device"))
+            if reason:
+                raise node_params.ParameterError(reason)
             if self._p("num_threads") > 0:
                 import torch
 
@@ -198,6 +147,7 @@ class EmotiveNode(Node):
             predictor = model.predictor
             self.model_source = model.source
             self.random_init = model.random_init
+            self.model_input_size = model.input_size
             if model.random_init:
                 self.get_logger().error(
                     "NO TRAINED WEIGHTS: running a RANDOMLY INITIALISED EMoTive model; its outputs are "
@@ -217,25 +167,33 @@ class EmotiveNode(Node):
         self._cond = threading.Condition()
         self._stop = False
         self._busy = False
-        self._warned: set[str] = set()
         self._diag_prev = (time.monotonic(), 0)
         # (monotonic s, windows dropped, errors) at each diagnostics tick: WARN looks at the recent past
         self._diag_history: deque[tuple[float, int, int, int]] = deque()
+        self._scale_logged: tuple[int, int] | None = None
 
         self._pubs = {name: self._make_output(name) for name in OUTPUT_TOPICS}
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._active = False  # somebody subscribes to an output: decode events
+        self._poll_subscribers()
+        self.create_timer(0.1, self._poll_subscribers)
         self._event_sub: Any = None
         self.event_type: str = ""
         self._detect_timer = None
         if self._p("event_type"):
             self._subscribe_events(self._p("event_type"))
         else:
-            self._detect_timer = self.create_timer(0.5, self._detect_event_type)
+            self._detect_timer = self.create_timer(DETECT_PERIOD_S, self._detect_event_type)
             self._detect_event_type()
         if self._p("camera_info_topic"):
             self.create_subscription(CameraInfo, self._p("camera_info_topic"), self._on_camera_info, AUX_QOS)
         if self._p("depth_topic"):
             self.create_subscription(Image, self._p("depth_topic"), self._on_depth, AUX_QOS)
+        else:
+            self.get_logger().info(
+                "no depth_topic: ~/scene_flow is DEPTH-NORMALISED (positions on the plane Z = 1, "
+                "velocity fields vx_over_z, vy_over_z, vz_over_z = S / Z0 per window)"
+            )
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -244,54 +202,58 @@ class EmotiveNode(Node):
         self._worker.start()
 
     # ------------------------------------------------------------ parameters
+    def _declare_parameters(self) -> None:
+        """Declare every parameter of `node_params.PARAMETERS`; one-line ParameterError if bad."""
+        from rclpy.exceptions import ParameterException
+
+        table = node_params.by_name()
+        builtin = {"use_sim_time", "start_type_description_service"}  # declared by rclpy itself
+        unknown = sorted(set(self._parameter_overrides) - set(table) - builtin)
+        if unknown:  # a shared params file (`/**:`) may carry other nodes' parameters: warn only
+            self.get_logger().warning(
+                f"ignored unknown parameter(s) {', '.join(unknown)}; known: {', '.join(table)}"
+            )
+        for p in node_params.PARAMETERS:
+            given = self._parameter_overrides.get(p.name)
+            value = given.value if given is not None else p.default
+            reason = node_params.validate({p.name: value})
+            if reason:
+                raise node_params.ParameterError(reason)
+            try:
+                self.declare_parameter(p.name, p.default, _descriptor(p))
+            except ParameterException as err:  # rclpy's own checks (types, ranges)
+                raise node_params.ParameterError(
+                    f"parameter {p.name!r}: {err}; allowed: {node_params.allowed(p)}"
+                ) from None
+        problem = self._validate({p.name: self._p(p.name) for p in node_params.PARAMETERS})
+        if problem:
+            raise node_params.ParameterError(problem)
+
     def _p(self, name: str) -> Any:
         return self.get_parameter(name).value
 
     def _config(self) -> PipelineConfig:
         window_us = int(self._p("window_ms")) * 1000
         hop_ms = int(self._p("hop_ms"))
+        scale = self._p("input_scale")
         return PipelineConfig(
             window_us=window_us,
             hop_us=hop_ms * 1000 if hop_ms else None,
             publish_empty=bool(self._p("publish_empty")),
             iterations=int(self._p("iterations")) or None,
-            input_scale=float(self._p("input_scale")),
+            input_scale=scale if scale == node_params.AUTO else float(scale),
+            model_input_size=self.model_input_size,
             max_output_rate_hz=float(self._p("max_output_rate_hz")),
             frame_id=str(self._p("frame_id")),
         )
 
     @staticmethod
     def _validate(values: dict[str, Any]) -> str:
-        """'' when the values are acceptable, else the reason (ranges are also enforced by rclpy)."""
-        for p in PARAMETERS:
-            if p.name not in values:
-                continue
-            v = values[p.name]
-            for r in p.integer_range or []:
-                if not r.from_value <= v <= r.to_value:
-                    return f"{p.name}={v} is outside [{r.from_value}, {r.to_value}]"
-            for r in p.floating_point_range or []:
-                if not r.from_value <= v <= r.to_value:
-                    return f"{p.name}={v} is outside [{r.from_value}, {r.to_value}]"
-        window = values.get("window_ms", 100)
-        hop = values.get("hop_ms", 0)
-        if hop > 10 * window:
-            return f"hop_ms={hop} is more than 10 x window_ms={window}"
-        etype = values.get("event_type", "")
-        if etype and etype not in _event_type_names():
-            return f"event_type={etype!r} is not one of {', '.join(_event_type_names())} (or '' to detect)"
-        device = values.get("device", "auto")
-        if not (device in ("auto", "cpu", "cuda") or device.startswith("cuda:")):
-            return f"device={device!r} is not auto, cpu, cuda or cuda:N"
-        if values.get("precision", "fp32") not in ("fp32", "bf16"):
-            return f"precision={values['precision']!r} is not fp32 or bf16"
-        fid = values.get("frame_id", "")
-        if fid != fid.strip() or "\n" in fid:
-            return f"frame_id={fid!r} has surrounding whitespace"
-        return ""
+        """'' when the values are acceptable, else one line naming the parameter and allowed values."""
+        return node_params.validate(values)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        values = {p.name: self.get_parameter(p.name).value for p in PARAMETERS}
+        values = {p.name: self.get_parameter(p.name).value for p in node_params.PARAMETERS}
         values.update({p.name: p.value for p in params})
         reason = self._validate(values)
         return SetParametersResult(successful=not reason, reason=reason)
@@ -305,31 +267,37 @@ class EmotiveNode(Node):
                 f"windowing changed to window {self.pipeline.config.window_us} us, hop "
                 f"{self.pipeline.config.hop_us or self.pipeline.config.window_us} us: windows restart"
             )
+        if any(p.name == "input_scale" for p in params):
+            self._scale_logged = None
 
     # ---------------------------------------------------------------- inputs
     def _detect_event_type(self) -> None:
-        """Find the event topic's type in the graph; subscribe once it is there."""
+        """Find the event topic's type in the graph; subscribe once it is there.
+
+        Polled every `DETECT_PERIOD_S` (DDS cannot hold subscriptions of several types on one
+        topic in one participant, so the type must be known first): packets published before
+        the subscription matches are lost, ~ one poll period after discovery, not 0.5 s."""
         if self._event_sub is not None:
             return
         topic = self.resolve_topic_name(self._p("event_topic"))
-        known = _event_type_names()
         for name, types in self.get_topic_names_and_types():
             if name != topic:
                 continue
-            usable = [t for t in types if t in known]
+            usable = [t for t in types if t in node_params.EVENT_TYPES]
             if usable:
                 self._subscribe_events(usable[0])
                 return
-            self._warn_once(f"type:{types}", f"{topic} carries {types}, none of them an event type ({known})")
+            self._warn_once(
+                f"type:{types}",
+                f"{topic} carries {types}, none of them an event type ({', '.join(node_params.EVENT_TYPES)})",
+            )
 
     def _subscribe_events(self, type_name: str) -> None:
         pkg, _, cls = type_name.split("/")
         try:
             msg_cls = getattr(importlib.import_module(f"{pkg}.msg"), cls)
         except (ImportError, AttributeError) as err:
-            self.get_logger().error(
-                f"cannot import {type_name} for rclpy ({err}); was it built (make setup)?"
-            )
+            self.get_logger().error(f"cannot import {type_name} for rclpy ({err}); was it built?")
             return
         self._event_sub = self.create_subscription(
             msg_cls, self._p("event_topic"), self._on_events, EVENT_QOS
@@ -341,8 +309,22 @@ class EmotiveNode(Node):
             self._detect_timer = None
         self.get_logger().info(f"subscribed to {self._event_sub.topic_name} ({type_name}, best effort)")
 
+    def _poll_subscribers(self) -> None:
+        """Decode events only while somebody subscribes to an output (ros-event-camera's renderer
+        does the same); decoding restarts cleanly (new decoder, new window epoch) when one returns."""
+        active = self._any_subscriber()
+        if active and not self._active and hasattr(self, "pipeline"):
+            with self._feed_lock:
+                self.pipeline.restart_stream()
+        self._active = active
+
     def _on_events(self, msg: Any) -> None:
         received = time.monotonic()
+        if not self._active:
+            self._poll_subscribers()  # a subscriber may have just arrived
+            if not self._active:
+                self.counters.packets_not_decoded += 1
+                return
         resets = self.pipeline.windower.stats.resets
         try:
             with self._feed_lock:
@@ -428,6 +410,7 @@ class EmotiveNode(Node):
         if not self._any_subscriber():
             self.counters.no_subscriber += 1
             return
+        self._log_input_scale(job.sensor_size)
         try:
             out = self.pipeline.process(job)
             if self._stop:  # shutting down: the context may already be gone
@@ -463,13 +446,43 @@ class EmotiveNode(Node):
         if pubs["motion_in_depth"].get_subscription_count():
             pubs["motion_in_depth"].publish(images.motion_in_depth_msg(out.motion_in_depth, stamp, frame))
         if pubs["flow_vis"].get_subscription_count():
-            pubs["flow_vis"].publish(images.flow_bgr8_msg(out.flow, stamp, frame))
+            max_flow = float(self._p("flow_vis_max_flow")) or None  # 0: each frame's own maximum
+            pubs["flow_vis"].publish(images.flow_bgr8_msg(out.flow, stamp, frame, max_flow=max_flow))
         if pubs["mid_vis"].get_subscription_count():
             pubs["mid_vis"].publish(images.motion_in_depth_bgr8_msg(out.motion_in_depth, stamp, frame))
         if pubs["scene_flow"].get_subscription_count():
             if out.job.K is None:
                 self._warn_once("nominalK", "no CameraInfo: scene flow uses nominal intrinsics f = max(H, W)")
-            pubs["scene_flow"].publish(pointcloud.scene_flow_msg(out.scene_flow_points, stamp, frame))
+            stride = int(self._p("scene_flow_stride"))
+            points = np.ascontiguousarray(out.scene_flow_points[::stride, ::stride])
+            cloud = pointcloud.scene_flow_msg(points, stamp, str(self._p("scene_flow_frame_id")) or frame)
+            if not out.metric:
+                self._warn_once(
+                    "normalised",
+                    "~/scene_flow is DEPTH-NORMALISED (no depth image: positions on Z = 1, velocity "
+                    "fields vx_over_z, vy_over_z, vz_over_z); set depth_topic for metres",
+                )
+                mark_depth_normalised(cloud)
+            pubs["scene_flow"].publish(cloud)
+
+    def _log_input_scale(self, sensor_size: tuple[int, int]) -> None:
+        """Say once per sensor size / setting which model input size was chosen."""
+        if self._scale_logged == sensor_size:
+            return
+        self._scale_logged = sensor_size
+        scale = self.pipeline.input_scale_for(sensor_size)
+        H, W = sensor_size
+        how = (
+            f"auto from the checkpoint's training size {self.model_input_size[0]}x{self.model_input_size[1]}"
+            if self.pipeline.config.input_scale == node_params.AUTO and self.model_input_size
+            else "auto, but the checkpoint records no training size: full resolution"
+            if self.pipeline.config.input_scale == node_params.AUTO
+            else "set by the input_scale parameter"
+        )
+        self.get_logger().info(
+            f"input_scale {scale:.3f} ({how}): sensor {H}x{W} -> model input "
+            f"{round(H * scale)}x{round(W * scale)}"
+        )
 
     # ----------------------------------------------------------- diagnostics
     def diagnostics(self) -> DiagnosticStatus:
@@ -495,6 +508,7 @@ class EmotiveNode(Node):
             "windows_published": str(c.published),
             "windows_dropped": str(c.dropped),
             "windows_no_subscriber": str(c.no_subscriber),
+            "packets_not_decoded": str(c.packets_not_decoded),
             "windows_empty_skipped": str(ws.empty_skipped),
             "windows_rate_limited": str(ps.rate_limited),
             "time_resets": str(ws.resets),
@@ -567,6 +581,17 @@ class EmotiveNode(Node):
         super().destroy_node()
 
 
+#: PointField names of a depth-normalised cloud (no depth image): positions X/Z0, Y/Z0, 1 keep
+#: x, y, z (RViz draws them); the velocity fields say that they are divided by the depth Z0.
+DEPTH_NORMALISED_FIELDS = {"vx": "vx_over_z", "vy": "vy_over_z", "vz": "vz_over_z"}
+
+
+def mark_depth_normalised(cloud: PointCloud2) -> None:
+    """Rename the velocity PointFields of a scene-flow cloud to `DEPTH_NORMALISED_FIELDS`."""
+    for f in cloud.fields:
+        f.name = DEPTH_NORMALISED_FIELDS.get(f.name, f.name)
+
+
 def depth_image_to_metres(msg: Image) -> np.ndarray:
     """float32 [H, W] metres from a 32FC1 (m) or 16UC1 (mm) Image; 0 and NaN mean unknown (NaN)."""
     from msg_adapters import images
@@ -580,20 +605,33 @@ def depth_image_to_metres(msg: Image) -> np.ndarray:
     return depth
 
 
-def main(args: list[str] | None = None) -> None:
-    """Console entry point (`emotive_node`, `ros2 run emotive_ros emotive_node`)."""
+def run(args: list[str] | None = None) -> int:
+    """Spin the node until Ctrl-C; 0 on a clean stop, 2 (one line on stderr) on bad parameters."""
+    import sys
+
     rclpy.init(args=args)
     node = None
     try:
         node = EmotiveNode()
         rclpy.spin(node)
+    except node_params.ParameterError as err:
+        print(f"emotive_node: {err}", file=sys.stderr)
+        return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    return 0
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console entry point (see `emotive_ros.node_cli.main`)."""
+    from emotive_ros.node_cli import main as cli_main
+
+    return cli_main(args)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -81,7 +81,8 @@ class PipelineConfig:
     hop_us: int | None = None  # None: = window_us (back-to-back windows)
     publish_empty: bool = False  # empty windows: False = no output, True = zero motion (flow 0, M 1)
     iterations: int | None = None  # GRU iterations; None = the model's default (6)
-    input_scale: float = 1.0
+    input_scale: float | str = 1.0  # (0, 1], or "auto": the model's training size (model_input_size)
+    model_input_size: tuple[int, int] | None = None  # (H, W) the checkpoint was trained at
     max_output_rate_hz: float = 0.0  # 0 = unlimited; applied in sensor time
     frame_id: str = ""  # "" = the input's header.frame_id
     sensor_size: tuple[int, int] | None = None  # (H, W); None = from the messages
@@ -92,8 +93,10 @@ class PipelineConfig:
     def __post_init__(self) -> None:
         if not (self.max_output_rate_hz >= 0.0 and math.isfinite(self.max_output_rate_hz)):
             raise PipelineError(f"max_output_rate_hz must be finite and >= 0, got {self.max_output_rate_hz}")
-        if not (0.0 < self.input_scale <= 1.0):
-            raise PipelineError(f"input_scale must be in (0, 1], got {self.input_scale}")
+        if self.input_scale != "auto" and not (
+            isinstance(self.input_scale, (int, float)) and 0.0 < self.input_scale <= 1.0
+        ):
+            raise PipelineError(f"input_scale must be 'auto' or in (0, 1], got {self.input_scale!r}")
         if self.iterations is not None and not 1 <= self.iterations <= 64:
             raise PipelineError(f"iterations must be in [1, 64] or None, got {self.iterations}")
         if self.sensor_size is not None:
@@ -194,6 +197,12 @@ def _as_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
     return arr
 
 
+def _default_decoder_type() -> type:
+    from msg_adapters.events import PacketDecoder
+
+    return PacketDecoder
+
+
 def _default_decoder() -> Any:
     from msg_adapters.events import PacketDecoder
 
@@ -240,6 +249,26 @@ class Pipeline:
             self.windower.stats = stats  # counters carry on; a new epoch starts
             self.windower.epoch = epoch + 1
             self._last_out_end = None
+
+    def input_scale_for(self, sensor_size: tuple[int, int]) -> float:
+        """The input scale used for `sensor_size` (H, W): the configured one, or for "auto" the one
+        that matches the model's training size (`emotive_core.model.weights.auto_input_scale`)."""
+        if self.config.input_scale != "auto":
+            return float(self.config.input_scale)
+        from emotive_core.model.weights import auto_input_scale
+
+        return auto_input_scale(sensor_size, self.config.model_input_size)
+
+    def restart_stream(self) -> None:
+        """Forget the decoder and window state (after packets were skipped): a fresh default
+        decoder (an injected one is kept) and a new window epoch."""
+        if isinstance(self.decoder, _default_decoder_type()):
+            self.decoder = _default_decoder()
+        stats, epoch = self.windower.stats, self.windower.epoch
+        self.windower = self.config.make_windower()
+        self.windower.stats = stats
+        self.windower.epoch = epoch + 1
+        self._last_out_end = None
 
     def set_intrinsics(self, K: np.ndarray | None) -> None:
         """Camera matrix float [3, 3] (pixels) for the scene flow; None to fall back to nominal."""
@@ -348,7 +377,7 @@ class Pipeline:
             t_start_us=win.t_start_us,
             window_us=win.window_us,
             iters=cfg.iterations,
-            input_scale=cfg.input_scale,
+            input_scale=self.input_scale_for((H, W)),
         )
         flow = _as_array("flow", motion.flow, (2, H, W))
         mid = _as_array("motion_in_depth", motion.motion_in_depth, (H, W))
@@ -376,6 +405,7 @@ class LoadedModel:
     source: str  # checkpoint path, or "random initialisation"
     random_init: bool
     device: str
+    input_size: tuple[int, int] | None = None  # (H, W) the checkpoint was trained at, if recorded
 
 
 def resolve_device(device: str) -> str:
@@ -403,12 +433,14 @@ def load_predictor(checkpoint: str = "", device: str = "auto", precision: str = 
     from emotive_core.model.inference import Emotive
 
     dev = resolve_device(device)
-    if path is not None:
-        return LoadedModel(Emotive.from_checkpoint(path, dev, precision), str(path), False, dev)
+    from emotive_core.model.weights import training_input_size
+
     find_default = getattr(inference, "default_checkpoint", None)  # the embedded model, once shipped
-    default = find_default() if find_default is not None else None
-    if default is not None:
-        return LoadedModel(Emotive.from_checkpoint(default, dev, precision), str(default), False, dev)
+    source = path if path is not None else (find_default() if find_default is not None else None)
+    if source is not None:
+        model = Emotive.from_checkpoint(source, dev, precision)
+        size = training_input_size(model.meta.get("extra"))
+        return LoadedModel(model, str(source), False, dev, size)
     from emotive_core.model.config import ModelConfig
 
     return LoadedModel(

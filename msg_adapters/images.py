@@ -2,7 +2,7 @@
 
 - Flow `[2, H, W]` float (u, v in pixels over the window) <-> `32FC2` (step = 8 W, row-major).
 - Motion in depth `[H, W]` float (Z1 / Z0) <-> `32FC1`.
-- Visualisations `bgr8`: flow colour wheel (`flow_vis`), motion in depth with a diverging
+- Visualisations `bgr8`: flow colour wheel (`emotive_core.colour_wheel`), motion in depth with a diverging
   colour map on `log(M)` centred on `M = 1`.
 - `CameraInfo` from `K [3, 3]` and `(height, width)`.
 `is_bigendian` follows the array's byte order; decoders honour it. Stamps are int ns in,
@@ -175,30 +175,22 @@ def motion_in_depth_msg(mid: np.ndarray, stamp_ns: int, frame_id: str, backend: 
 
 
 def flow_to_bgr(flow: np.ndarray, max_flow: float | None = None) -> np.ndarray:
-    """Colour-wheel visualisation (flow_vis) of flow `[2, H, W]` -> uint8 `[H, W, 3]` BGR.
+    """Colour-wheel visualisation of flow `[2, H, W]` -> uint8 `[H, W, 3]` BGR
+    (`emotive_core.colour_wheel`, the package's own map).
 
     `max_flow` (pixels) fixes the saturation radius; None normalises by the largest flow.
     Non-finite flow is shown black.
     """
-    import flow_vis
+    from emotive_core.colour_wheel import ColourWheelError, flow_to_rgb
 
     flow = np.asarray(flow, dtype=np.float64)
     if flow.ndim != 3 or flow.shape[0] != 2 or 0 in flow.shape:
         raise ImageFormatError(f"flow: expected a non-empty [2, H, W] array, got {flow.shape}")
-    uv = np.moveaxis(flow, 0, -1).copy()
-    bad = ~np.isfinite(uv).all(axis=-1)
-    uv[bad] = 0.0
-    if max_flow is None:
-        bgr = flow_vis.flow_to_color(uv, convert_to_bgr=True)
-    else:
-        if not max_flow > 0:
-            raise ImageFormatError(f"flow visualisation: max_flow must be > 0, got {max_flow}")
-        uv /= float(max_flow)
-        rad = np.hypot(uv[..., 0], uv[..., 1])
-        uv[rad > 1.0] /= rad[rad > 1.0, None]  # saturate beyond max_flow
-        bgr = flow_vis.flow_uv_to_colors(uv[..., 0], uv[..., 1], convert_to_bgr=True)
-    bgr[bad] = 0
-    return np.ascontiguousarray(bgr, dtype=np.uint8)
+    try:
+        rgb = flow_to_rgb(flow, max_flow)
+    except ColourWheelError as err:
+        raise ImageFormatError(f"flow visualisation: {err}") from err
+    return np.ascontiguousarray(rgb[..., ::-1])
 
 
 def motion_in_depth_to_bgr(

@@ -16,6 +16,7 @@ from rosbags.typesys import get_typestore as _rosbags_typestore
 from rosbags.typesys.store import Typestore
 
 from emotive_core.errors import EmotiveError
+from msg_adapters.event_types import EVENT_KINDS
 
 __all__ = [
     "EVENT_MSG_TYPES",
@@ -36,12 +37,7 @@ EVENT_PACKAGES: tuple[str, ...] = (
     "prophesee_event_msgs",
 )
 
-_KINDS: dict[str, str] = {
-    "event_camera_msgs/msg/EventPacket": "packet",
-    "event_array_msgs/msg/EventArray": "legacy_packet",
-    "dvs_msgs/msg/EventArray": "dvs",
-    "prophesee_event_msgs/msg/EventArray": "prophesee",
-}
+_KINDS: dict[str, str] = EVENT_KINDS  # the table lives in event_types (no rosbags there)
 
 #: Event-carrying message type -> short kind ("packet", "legacy_packet", "dvs",
 #: "prophesee"). Keys are the ROS 2 names ("pkg/msg/Name") and, for ROS 1 bags,

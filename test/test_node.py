@@ -22,6 +22,7 @@ WINDOW_MS = 10
 T_FIRST_US = 5_000_000  # sensor time of the first event
 T0_NS = 1_700_000_000 * 1_000_000_000  # ROS time of the first packet
 FRAME = "event_cam"
+NAMESPACE = "/event_camera"  # the camera's namespace: the node reads <ns>/events, <ns>/camera_info
 
 
 def packet_events(k: int) -> np.ndarray:
@@ -123,7 +124,9 @@ class Harness:
             predictor = None
         elif predictor is None:
             predictor = MeanDisplacementPredictor()
-        self.node = EmotiveNode(predictor=predictor, context=ctx, parameter_overrides=overrides)
+        self.node = EmotiveNode(
+            predictor=predictor, context=ctx, parameter_overrides=overrides, namespace=NAMESPACE
+        )
         self.helper = rclpy.create_node("test_helper", context=ctx)
         self.pub = self.helper.create_publisher(source.msg_type, "/event_camera/events", EVENT_QOS)
         self.got: dict[str, list[tuple[float, Any]]] = {}
@@ -134,7 +137,7 @@ class Harness:
             self.got[name] = []
             self.helper.create_subscription(
                 cls,
-                f"/emotive_node/{name}",
+                f"{NAMESPACE}/emotive_node/{name}",
                 lambda m, n=name: self.got[n].append((time.monotonic(), m)),
                 OUTPUT_QOS,
             )
@@ -227,13 +230,14 @@ def test_packets_in_flow_mid_and_cloud_out(make_harness: Callable[..., Harness],
         assert (m.encoding, m.height, m.width, m.step) == ("32FC1", H, W, W * 4)
         np.testing.assert_allclose(image_to_motion_in_depth(m), 1.0)
     for _, m in h.got["scene_flow"]:
-        assert [f.name for f in m.fields] == ["x", "y", "z", "vx", "vy", "vz"]
+        # no depth image: depth-normalised, and the field names say so (S / Z0)
+        assert [f.name for f in m.fields] == ["x", "y", "z", "vx_over_z", "vy_over_z", "vz_over_z"]
         assert {f.datatype for f in m.fields} == {7} and m.point_step == 24 and (m.height, m.width) == (H, W)
         pts = pointcloud2_to_array(m)
         np.testing.assert_allclose(pts["z"], 1.0)  # no depth: depth-normalised, Z0 = 1
         f = float(max(H, W))  # nominal K; M = 1 so S / Z0 = K^-1 (0, [5, 0, 0]) = (5 / f, 0, 0)
-        np.testing.assert_allclose(pts["vx"], 5.0 / f, rtol=1e-4)
-        np.testing.assert_allclose(pts["vz"], 0.0, atol=1e-6)
+        np.testing.assert_allclose(pts["vx_over_z"], 5.0 / f, rtol=1e-4)
+        np.testing.assert_allclose(pts["vz_over_z"], 0.0, atol=1e-6)
     assert h.node.pipeline.decoder.stats.seq_gaps == 0
 
 
@@ -375,13 +379,28 @@ def test_burst_larger_than_queue_drops_oldest_and_node_survives(make_harness: Ca
     assert status["windows_dropped"] == str(h.node.counters.dropped)
 
 
-def test_no_subscriber_no_inference_and_clean_shutdown(make_harness: Callable[..., Harness]) -> None:
+def test_no_subscriber_no_decoding_no_inference_and_clean_shutdown(
+    make_harness: Callable[..., Harness],
+) -> None:
+    """Nobody subscribes to an output: the packets are not even decoded (like ros-event-camera's
+    renderer); a subscriber arriving later gets outputs from a clean restart."""
     rec = SlowPredictor(0.0)
     h = make_harness(Source("mono"), predictor=rec, event_type="event_camera_msgs/msg/EventPacket")
-    h.connect()
+    assert h.spin_until(lambda: h.pub.get_subscription_count() > 0)
     h.publish(range(31), pace_s=0.002)
-    assert h.spin_until(lambda: h.node.counters.no_subscriber == 2)
+    assert h.spin_until(lambda: h.node.counters.packets_not_decoded == 31)
+    assert h.node.pipeline.windower.stats.events_in == 0 and h.node.pipeline.decoder.stats.packets == 0
     assert rec.starts == [] and h.node.pipeline.stats.processed == 0
+    from sensor_msgs.msg import Image
+
+    from emotive_ros.node import OUTPUT_QOS
+
+    got: list[Any] = []
+    h.helper.create_subscription(Image, f"{NAMESPACE}/emotive_node/flow", got.append, OUTPUT_QOS)
+    assert h.spin_until(lambda: h.node._pubs["flow"].get_subscription_count() > 0)
+    h.publish(range(31, 62), pace_s=0.002)
+    assert h.spin_until(lambda: len(got) >= 1)
+    assert h.node.counters.packets_not_decoded == 31
     worker = h.node._worker
     h.executor.shutdown()
     h.node.destroy_node()
@@ -464,7 +483,37 @@ def test_params_file_lists_every_parameter_with_its_default() -> None:
     from emotive_ros.node import PARAMETERS, EmotiveNode
 
     path = Path(__file__).resolve().parents[1] / "config" / "emotive_node.yaml"
-    values = yaml.safe_load(path.read_text())["emotive_node"]["ros__parameters"]
+    values = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
     assert values == {p.name: p.default for p in PARAMETERS}
-    assert "precision" in EmotiveNode._validate({"precision": "fp16"})
+    reason = EmotiveNode._validate({"precision": "fp16"})
+    assert "'precision'" in reason and "'fp32', 'bf16'" in reason and "\n" not in reason
     assert EmotiveNode._validate({"precision": "bf16"}) == ""
+
+
+def test_flow_vis_fixed_scale_and_decimated_optical_frame_cloud(make_harness: Callable[..., Harness]) -> None:
+    from msg_adapters.images import flow_to_bgr, image_to_numpy
+    from msg_adapters.pointcloud import pointcloud2_to_array
+
+    h = make_harness(
+        Source("mono"),
+        subscribe=("flow_vis", "scene_flow"),
+        event_type="event_camera_msgs/msg/EventPacket",
+        flow_vis_max_flow=10.0,
+        scene_flow_stride=4,
+        scene_flow_frame_id="event_cam_optical",
+    )
+    h.connect()
+    h.publish(range(31), pace_s=0.002)
+    assert h.spin_until(lambda: len(h.got["flow_vis"]) >= 1 and len(h.got["scene_flow"]) >= 1, 40.0)
+    flow = np.zeros((2, H, W), np.float32)
+    flow[0] = 5.0  # the stand-in model's flow: +5 px in x everywhere
+    vis = image_to_numpy(h.got["flow_vis"][0][1])
+    assert np.array_equal(vis, flow_to_bgr(flow, max_flow=10.0))  # half the wheel's radius
+    assert not np.array_equal(vis, flow_to_bgr(flow))  # not scaled to the frame's own maximum
+    m = h.got["scene_flow"][0][1]
+    assert m.header.frame_id == "event_cam_optical" and (m.height, m.width) == (H // 4, W // 4)
+    pts = pointcloud2_to_array(m)
+    f, cx = float(max(H, W)), (W - 1) / 2.0  # nominal intrinsics
+    u = np.arange(0, W, 4)
+    np.testing.assert_allclose(pts["x"][0], (u - cx) / f, rtol=1e-5, atol=1e-7)  # every 4th pixel
+    np.testing.assert_allclose(pts["vx_over_z"], 5.0 / f, rtol=1e-4)

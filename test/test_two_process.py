@@ -73,13 +73,17 @@ def test_play_subprocess_node_outputs(ros_context: object, bag: Path, tmp_path: 
         }
     assert len(expected) >= 4
 
-    node = EmotiveNode(predictor=MeanDisplacementPredictor(), context=ros_context)
+    node = EmotiveNode(predictor=MeanDisplacementPredictor(), context=ros_context, namespace="/event_camera")
     listener = Node("listener", context=ros_context)
     got: dict[str, list] = {"flow": [], "motion_in_depth": [], "scene_flow": []}
     qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, depth=50)
-    listener.create_subscription(Image, "/emotive_node/flow", got["flow"].append, qos)
-    listener.create_subscription(Image, "/emotive_node/motion_in_depth", got["motion_in_depth"].append, qos)
-    listener.create_subscription(PointCloud2, "/emotive_node/scene_flow", got["scene_flow"].append, qos)
+    listener.create_subscription(Image, "/event_camera/emotive_node/flow", got["flow"].append, qos)
+    listener.create_subscription(
+        Image, "/event_camera/emotive_node/motion_in_depth", got["motion_in_depth"].append, qos
+    )
+    listener.create_subscription(
+        PointCloud2, "/event_camera/emotive_node/scene_flow", got["scene_flow"].append, qos
+    )
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     executor.add_node(listener)

@@ -32,15 +32,27 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("out_dir", type=Path, help="dataset folder to write")
     p.add_argument("--sequences", type=int, default=60, help="number of sequences (default 60)")
     p.add_argument("--samples-per-seq", type=int, default=20, help="samples per sequence (default 20)")
-    p.add_argument("--height", type=int, default=96, help="image height in pixels (paper: 320)")
-    p.add_argument("--width", type=int, default=128, help="image width in pixels (paper: 960)")
+    p.add_argument(
+        "--height",
+        type=int,
+        default=96,
+        help="image height in pixels (default 96; the paper's CarlaEvent3D: 320)",
+    )
+    p.add_argument(
+        "--width",
+        type=int,
+        default=128,
+        help="image width in pixels (default 128; the paper's CarlaEvent3D: 960)",
+    )
     p.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
     p.add_argument(
         "--conditions",
         default=",".join(CONDITION_NAMES),
         help=f"comma-separated conditions, cycled over sequences (default {','.join(CONDITION_NAMES)})",
     )
-    p.add_argument("--window-us", type=int, default=100_000, help="window length in us (paper: 100 ms)")
+    p.add_argument(
+        "--window-us", type=int, default=100_000, help="window length in us (default 100000, as in the paper)"
+    )
     p.add_argument("--render-hz", type=float, default=1000.0, help="internal render rate (default 1000 Hz)")
     p.add_argument("--hfov-deg", type=float, default=90.0, help="horizontal field of view (default 90)")
     p.add_argument("--overwrite", action="store_true", help="replace sequences written with other settings")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from importlib import resources
 from pathlib import Path
@@ -28,3 +29,37 @@ def model_card() -> Path | None:
     """Path of the default model's card (training command, data, metrics), if shipped."""
     path = Path(str(resources.files("emotive_core") / "weights" / MODEL_CARD))
     return path if path.is_file() else None
+
+
+def training_input_size(extra: dict | None) -> tuple[int, int] | None:
+    """(H, W) of the model input a checkpoint was trained at, from its `extra` metadata; None if
+    it does not say. Read, in order: `extra["train_size"]` (written by `emotive-train`), the crop
+    of `extra["train_config"]["data"]["augment"]`, the size of generated training data
+    (`...["data"]["generate"]` when `data.root` is unset). The shipped default.pt carries the last.
+    """
+    if not extra:
+        return None
+    size = extra.get("train_size")
+    if size is not None:
+        return int(size[0]), int(size[1])
+    data = (extra.get("train_config") or {}).get("data") or {}
+    crop = (data.get("augment") or {}).get("crop")
+    if crop:
+        return int(crop[0]), int(crop[1])
+    gen = data.get("generate") or {}
+    if data.get("root") is None and gen.get("height") and gen.get("width"):
+        return int(gen["height"]), int(gen["width"])
+    return None
+
+
+#: `input_scale: auto` never goes below this (the node's input_scale range, 1/8).
+MIN_INPUT_SCALE = 0.125
+
+
+def auto_input_scale(sensor_size: tuple[int, int], train_size: tuple[int, int] | None) -> float:
+    """The input scale that brings `sensor_size` (H, W) to the training size's pixel count:
+    `sqrt(h w / (H W))` clipped to [1/8, 1]; 1 when the training size is unknown."""
+    if train_size is None:
+        return 1.0
+    ratio = math.sqrt(train_size[0] * train_size[1] / (sensor_size[0] * sensor_size[1]))
+    return min(1.0, max(MIN_INPUT_SCALE, ratio))

@@ -1,0 +1,94 @@
+"""`emotive-bag info` time span; `emotive-bag play --clock --remap --wait-for-node`."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+from test_bags import TOOL, events, write_event_bag
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_info_shows_duration_start_and_end(tmp_path: Path) -> None:
+    bag = tmp_path / "bag"
+    write_event_bag(bag, events(100))  # packets stamped 1e18 + k ms, k = 0..4
+    r = subprocess.run(
+        [*TOOL, "info", str(bag)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
+    assert r.returncode == 0, r.stderr
+    assert "duration   0.004 s" in r.stdout
+    assert "start      2001-09-09T01:46:40.000+00:00 (1000000000000000000 ns)" in r.stdout
+    assert "end        2001-09-09T01:46:40.004+00:00 (1000000000004000000 ns)" in r.stdout
+
+
+def test_play_waits_for_the_named_node_remaps_and_publishes_clock(ros_context: Any, tmp_path: Path) -> None:
+    """A decoy subscriber is there first; the player must wait for /x/listener (created 2 s
+    later), which then gets every packet on the remapped topic, and /clock carries bag time."""
+    import rclpy
+    from event_camera_msgs.msg import EventPacket
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+
+    from emotive_ros.node import EVENT_QOS
+
+    bag = tmp_path / "bag"
+    write_event_bag(bag, events(100))
+    decoy = rclpy.create_node("decoy", context=ros_context)
+    decoy.create_subscription(EventPacket, "/cam9/events", lambda m: None, EVENT_QOS)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(decoy)
+    player = subprocess.Popen(
+        [
+            *TOOL,
+            "play",
+            str(bag),
+            "--rate",
+            "0",
+            "--topics",
+            "/cam/events",
+            "--remap",
+            "/cam/events:=/cam9/events",
+            "--clock",
+            "1000",
+            "--wait-for-subscribers",
+            "60",
+            "--wait-for-node",
+            "/x/listener",
+        ],
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    got: list = []
+    clock: list = []
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 2.0:
+            executor.spin_once(timeout_sec=0.05)
+        assert player.poll() is None  # still waiting (the decoy does not count)
+        listener = rclpy.create_node("listener", namespace="/x", context=ros_context)
+        listener.create_subscription(EventPacket, "/cam9/events", got.append, EVENT_QOS)
+        listener.create_subscription(Clock, "/clock", clock.append, 10)
+        executor.add_node(listener)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and (player.poll() is None or len(got) < 5):
+            executor.spin_once(timeout_sec=0.05)
+        out = player.communicate(timeout=30)[0]
+    finally:
+        if player.poll() is None:
+            player.kill()
+        executor.shutdown()
+    assert player.returncode == 0, out
+    assert "published  /cam/events as /cam9/events: 5 messages" in out
+    assert len(got) == 5 and [m.seq for m in got] == [0, 1, 2, 3, 4]
+    stamps = [m.clock.sec * 10**9 + m.clock.nanosec for m in clock]
+    assert stamps and all(10**18 <= t <= 10**18 + 4 * 10**6 for t in stamps)
