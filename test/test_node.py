@@ -210,11 +210,15 @@ def test_packets_in_flow_mid_and_cloud_out(make_harness: Callable[..., Harness],
     )
     h.connect()
     assert h.spin_until(lambda: h.node.event_type != "", 5.0)
-    h.publish(range(41), pace_s=0.002)  # 41 ms: windows ending at +20, +30, +40 ms
-    # generous: returns as soon as all arrive; a loaded 2-core machine can take over 10 s for the clouds
-    assert h.spin_until(lambda: all(len(v) >= 3 for v in h.got.values()), 40.0), {
-        k: len(v) for k, v in h.got.items()
-    }
+    # 41 ms: windows ending at +20, +30, +40 ms, each completed by the packet at its end. One window
+    # at a time: the outputs are RELIABLE with depth 2, so three clouds published back to back to a
+    # slow subscriber (a loaded 2-core machine) may overwrite one before it is delivered.
+    for n, ks in enumerate((range(21), range(21, 31), range(31, 41)), start=1):
+        h.publish(ks, pace_s=0.002)
+        # generous: returns as soon as all arrive; a loaded machine can take over 10 s for the clouds
+        assert h.spin_until(lambda n=n: all(len(v) >= n for v in h.got.values()), 40.0), {
+            k: len(v) for k, v in h.got.items()
+        }
 
     want_stamps = [h.source.expected_stamp_ns(window_end_us(i)) for i in range(3)]
     for name, msgs in h.got.items():
