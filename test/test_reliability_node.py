@@ -6,6 +6,7 @@ EventPackets built with the package's own encoders.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -58,10 +59,20 @@ def node(ros_context: Any) -> Iterator[Any]:
             Parameter("event_type", value="event_camera_msgs/msg/EventPacket"),
         ],
     )
+    # the node decodes events only while an output has a subscriber (issue 18): give it one
+    import rclpy
+    from sensor_msgs.msg import Image
+
+    listener = rclpy.create_node("reliability_listener", context=ros_context)
+    listener.create_subscription(Image, "/emotive_node/flow", lambda m: None, 1)
+    deadline = time.monotonic() + 10.0
+    while n._pubs["flow"].get_subscription_count() == 0 and time.monotonic() < deadline:
+        time.sleep(0.01)
     try:
         yield n
     finally:
         n.destroy_node()
+        listener.destroy_node()
 
 
 def diag(node: Any) -> dict[str, str]:
