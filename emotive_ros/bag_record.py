@@ -2,7 +2,7 @@
 
 There is no `ros2 bag` on PyPI; the demo records the node's outputs with this.
 
-    python -m emotive_ros.bag_record OUT --topics /emotive_node/flow,/diagnostics --duration 10
+    python -m emotive_ros.bag_record OUT --topics /event_camera/emotive_node/flow,/diagnostics --duration 10
 
 Messages are taken serialised (`raw=True`) and written as they are (CDR), with the receive time
 (the node's clock, ns) as bag time. Event topics are subscribed BEST_EFFORT, others RELIABLE. The

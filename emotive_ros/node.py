@@ -5,12 +5,15 @@ Executor thread: decode + window (`Pipeline.feed`, cheap). Worker thread: the mo
 window when full (the newest is kept; drops are counted), so memory stays bounded at any
 event rate. Outputs are published only to topics that have subscribers.
 
-Topics (relative to the node: `~/flow` is `/emotive_node/flow` by default):
-    in  `event_topic`        any supported event message type, BEST_EFFORT, depth 1000
-    in  `camera_info_topic`  sensor_msgs/CameraInfo (optional; intrinsics for scene flow)
+Topics: the node runs in the camera's namespace (`-r __ns:=/event_camera`, ros-event-camera
+convention); inputs are relative names, outputs private (`~/flow` is `/event_camera/emotive_node/flow`):
+    in  `event_topic` (events)   any supported event message type, BEST_EFFORT, depth 1000
+    in  `camera_info_topic` (camera_info)  sensor_msgs/CameraInfo (optional; intrinsics for scene flow)
     in  `depth_topic`        sensor_msgs/Image 32FC1 (m) or 16UC1 (mm) (optional; metric scene flow)
-    out `~/flow` 32FC2, `~/motion_in_depth` 32FC1, `~/scene_flow` PointCloud2,
-        `~/flow_vis` and `~/mid_vis` bgr8, `/diagnostics` DiagnosticArray (~1 Hz)
+    out `~/flow` 32FC2, `~/motion_in_depth` 32FC1, `~/scene_flow` PointCloud2 (depth-normalised
+        without depth: velocity fields `vx_over_z` ...), `~/flow_vis` and `~/mid_vis` bgr8,
+        `/diagnostics` DiagnosticArray (~1 Hz)
+Parameters: `emotive_ros/node_params.py` (the one table; `emotive_node --help`).
 """
 
 from __future__ import annotations

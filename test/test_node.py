@@ -521,3 +521,23 @@ def test_flow_vis_fixed_scale_and_decimated_optical_frame_cloud(make_harness: Ca
     u = np.arange(0, W, 4)
     np.testing.assert_allclose(pts["x"][0], (u - cx) / f, rtol=1e-5, atol=1e-7)  # every 4th pixel
     np.testing.assert_allclose(pts["vx_over_z"], 5.0 / f, rtol=1e-4)
+
+
+def test_relative_topics_are_remappable(ros_context: Any) -> None:
+    from rclpy.parameter import Parameter
+
+    from emotive_ros.node import EmotiveNode
+
+    node = EmotiveNode(
+        predictor=MeanDisplacementPredictor(),
+        context=ros_context,
+        namespace="/cam2",
+        cli_args=["--ros-args", "-r", "events:=/elsewhere/events"],
+        parameter_overrides=[Parameter("event_type", value="event_camera_msgs/msg/EventPacket")],
+    )
+    try:
+        assert node._event_sub.topic_name == "/elsewhere/events"
+        assert node.resolve_topic_name(node._p("camera_info_topic")) == "/cam2/camera_info"
+        assert node._pubs["flow"].topic_name == "/cam2/emotive_node/flow"
+    finally:
+        node.destroy_node()
