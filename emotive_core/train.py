@@ -481,7 +481,8 @@ def _catch_sigint() -> tuple[threading.Event, Any]:
 
 # ------------------------------------------------------------------------------------------ checkpoints
 def _save(out: Path, model: nn.Module, cfg: TrainConfig, opt: torch.optim.Optimizer,
-          sched: torch.optim.lr_scheduler.LRScheduler, step: int, elapsed_s: float, final: bool) -> Path:
+          sched: torch.optim.lr_scheduler.LRScheduler, step: int, elapsed_s: float, final: bool,
+          train_size: tuple[int, int] | None = None) -> Path:
     """`checkpoint_last.pt` (weights + resume state) and, when `final`, `model.pt` (weights only),
     atomically, with the model engineer's `save_checkpoint` (both load with `Emotive.from_checkpoint`)."""
     from emotive_core.model.inference import save_checkpoint
@@ -494,6 +495,8 @@ def _save(out: Path, model: nn.Module, cfg: TrainConfig, opt: torch.optim.Optimi
     if next(net.parameters()).is_cuda:
         state["cuda_rng"] = torch.cuda.get_rng_state()
     info = {"step": int(step), "elapsed_s": float(elapsed_s), "train_config": cfg.to_dict()}
+    if train_size is not None:  # (H, W) of the training inputs: `input_scale: auto` of the node reads it
+        info["train_size"] = [int(train_size[0]), int(train_size[1])]
     path = out / CHECKPOINT
     save_checkpoint(path, net, extra={**info, "train_state": state})
     if final:
@@ -654,11 +657,13 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
 
     def checkpoint(final: bool) -> None:
         if env.is_main:
-            _save(out, model, cfg, opt, sched, step, elapsed_before + time.monotonic() - t_begin, final)
+            _save(out, model, cfg, opt, sched, step, elapsed_before + time.monotonic() - t_begin, final,
+                  train_size)
             _write_logs(out, train_rows, val_rows, summary(), max(1, cfg.run.log_every),
                         float(cfg.loss.get("lambda_t", LAMBDA_T)))
 
     stopped = step >= stop_at
+    train_size: tuple[int, int] | None = None
     interrupt, restore_sigint = _catch_sigint()
     try:
         while not stopped:
@@ -667,6 +672,8 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
             ds.set_epoch(epoch)
             for batch in loader:
                 inputs, targets = split_batch(batch, env.device)
+                if train_size is None:
+                    train_size = (int(targets["flow"].shape[-2]), int(targets["flow"].shape[-1]))
                 outputs = model(inputs, iters=cfg.run.iters)
                 loss, parts = compute_loss(outputs, targets, cfg.loss)
                 if not torch.isfinite(loss):

@@ -88,3 +88,7 @@ def test_ctrl_c_before_the_first_checkpoint_saves(tmp_path: Path) -> None:
     assert log["stop_reason"] == "interrupted" and log["step"] >= 2
     ckpt = read_checkpoint(out / "checkpoint_last.pt")
     assert ckpt["extra"]["step"] == log["step"] and "optimizer" in ckpt["extra"]["train_state"]
+    # the training input size is recorded for the node's `input_scale: auto`
+    from emotive_core.model.weights import training_input_size
+
+    assert ckpt["extra"]["train_size"] == [H, W] and training_input_size(ckpt["extra"]) == (H, W)
