@@ -31,18 +31,21 @@ def test_info_shows_duration_start_and_end(tmp_path: Path) -> None:
 
 def test_play_waits_for_the_named_node_remaps_and_publishes_clock(ros_context: Any, tmp_path: Path) -> None:
     """A decoy subscriber is there first; the player must wait for /x/listener (created 2 s
-    later), which then gets every packet on the remapped topic, and /clock carries bag time."""
+    later), which then gets the message on the remapped topic, and /clock carries bag time.
+    The topic is a RELIABLE one (/cam/flow): best-effort data to a subscriber that has just
+    appeared may be lost before its side of the match completes (a loaded machine)."""
     import rclpy
-    from event_camera_msgs.msg import EventPacket
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Image
 
-    from emotive_ros.node import EVENT_QOS
+    qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, depth=10)
 
     bag = tmp_path / "bag"
     write_event_bag(bag, events(100))
     decoy = rclpy.create_node("decoy", context=ros_context)
-    decoy.create_subscription(EventPacket, "/cam9/events", lambda m: None, EVENT_QOS)
+    decoy.create_subscription(Image, "/cam9/flow", lambda m: None, qos)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(decoy)
     player = subprocess.Popen(
@@ -53,9 +56,9 @@ def test_play_waits_for_the_named_node_remaps_and_publishes_clock(ros_context: A
             "--rate",
             "0",
             "--topics",
-            "/cam/events",
+            "/cam/flow",
             "--remap",
-            "/cam/events:=/cam9/events",
+            "/cam/flow:=/cam9/flow",
             "--clock",
             "1000",
             "--wait-for-subscribers",
@@ -76,11 +79,11 @@ def test_play_waits_for_the_named_node_remaps_and_publishes_clock(ros_context: A
             executor.spin_once(timeout_sec=0.05)
         assert player.poll() is None  # still waiting (the decoy does not count)
         listener = rclpy.create_node("listener", namespace="/x", context=ros_context)
-        listener.create_subscription(EventPacket, "/cam9/events", got.append, EVENT_QOS)
+        listener.create_subscription(Image, "/cam9/flow", got.append, qos)
         listener.create_subscription(Clock, "/clock", clock.append, 10)
         executor.add_node(listener)
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and (player.poll() is None or len(got) < 5):
+        while time.monotonic() < deadline and (player.poll() is None or len(got) < 1):
             executor.spin_once(timeout_sec=0.05)
         out = player.communicate(timeout=30)[0]
     finally:
@@ -88,7 +91,7 @@ def test_play_waits_for_the_named_node_remaps_and_publishes_clock(ros_context: A
             player.kill()
         executor.shutdown()
     assert player.returncode == 0, out
-    assert "published  /cam/events as /cam9/events: 5 messages" in out
-    assert len(got) == 5 and [m.seq for m in got] == [0, 1, 2, 3, 4]
+    assert "published  /cam/flow as /cam9/flow: 1 messages" in out
+    assert len(got) == 1 and (got[0].height, got[0].width, got[0].encoding) == (2, 2, "32FC2")
     stamps = [m.clock.sec * 10**9 + m.clock.nanosec for m in clock]
-    assert stamps and all(10**18 <= t <= 10**18 + 4 * 10**6 for t in stamps)
+    assert stamps == [10**18]  # the bag time of the message played
