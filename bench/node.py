@@ -117,7 +117,9 @@ def run_node(predictor, packets, params: dict) -> dict[str, float]:
         Parameter("event_type", value="event_camera_msgs/msg/EventPacket"),
         *(Parameter(k, value=v) for k, v in params.items()),
     ]
-    node = EmotiveNode(predictor=predictor, context=ctx, parameter_overrides=overrides)
+    node = EmotiveNode(
+        predictor=predictor, context=ctx, parameter_overrides=overrides, namespace="/event_camera"
+    )
     helper = rclpy.create_node("bench_helper", context=ctx)
     pub = helper.create_publisher(EventPacket, "/event_camera/events", EVENT_QOS)
     arrivals: dict[int, float] = {}
@@ -127,11 +129,11 @@ def run_node(predictor, packets, params: dict) -> dict[str, float]:
 
     from emotive_ros.node import OUTPUT_TOPICS
 
-    helper.create_subscription(Image, "/emotive_node/flow", on_flow, OUTPUT_QOS)
+    helper.create_subscription(Image, "/event_camera/emotive_node/flow", on_flow, OUTPUT_QOS)
     for name in OUTPUT_TOPICS:  # every output subscribed
         if name != "flow":
             cls = PointCloud2 if name == "scene_flow" else Image
-            helper.create_subscription(cls, f"/emotive_node/{name}", lambda m: None, OUTPUT_QOS)
+            helper.create_subscription(cls, f"/event_camera/emotive_node/{name}", lambda m: None, OUTPUT_QOS)
     # the node and the measuring subscriber spin on separate executors (threads), so that receiving
     # ~11 MB of outputs per window does not delay the node's event callbacks
     executor = SingleThreadedExecutor(context=ctx)

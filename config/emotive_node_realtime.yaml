@@ -2,7 +2,7 @@
 # (ros2 run emotive_ros emotive_node --ros-args --params-file config/emotive_node_realtime.yaml).
 # Only the settings that differ from config/emotive_node.yaml; measured in docs/benchmarks.md
 # ("Real-time profile": bench/realtime.py for accuracy and per-window time, bench/node.py for the node).
-emotive_node:
+/**:
   ros__parameters:
     streaming: true        # previous window's voxel and feature map reused (one encoder pass per window)
     iterations: 2          # docs/benchmarks.md "Streaming": 1-2 iterations are within 1 % of 6 for this model

@@ -2,7 +2,7 @@
 
 - Flow `[2, H, W]` float (u, v in pixels over the window) <-> `32FC2` (step = 8 W, row-major).
 - Motion in depth `[H, W]` float (Z1 / Z0) <-> `32FC1`.
-- Visualisations `bgr8`: flow colour wheel (`flow_vis`), motion in depth with a diverging
+- Visualisations `bgr8`: flow colour wheel (`emotive_core.colour_wheel`), motion in depth with a diverging
   colour map on `log(M)` centred on `M = 1`.
 - `CameraInfo` from `K [3, 3]` and `(height, width)`.
 `is_bigendian` follows the array's byte order; decoders honour it. Stamps are int ns in,
@@ -193,22 +193,21 @@ _WHEEL_CELLS = 513
 
 @functools.cache
 def _wheel_lut() -> np.ndarray:
-    """`_words` of flow_vis's colour wheel (BGR) at the cell centres of `[-1, 1]^2`, index `v * n + u`."""
-    import flow_vis
+    """`_words` of the package's colour wheel (`emotive_core.colour_wheel`, BGR) at the cell centres
+    of `[-1, 1]^2`, index `v * n + u`."""
+    from emotive_core.colour_wheel import uv_to_rgb
 
     g = np.linspace(-1.0, 1.0, _WHEEL_CELLS)
     u, v = np.meshgrid(g, g)
-    rad = np.maximum(np.hypot(u, v), 1.0)  # cells beyond the disc: the saturated colour of the rim
-    u, v = u / rad, v / rad
-    return _words(flow_vis.flow_uv_to_colors(u, v, convert_to_bgr=True))
+    return _words(np.ascontiguousarray(uv_to_rgb(u, v)[..., ::-1]))  # beyond the disc: the rim colour
 
 
 def flow_to_bgr(flow: np.ndarray, max_flow: float | None = None) -> np.ndarray:
-    """Colour-wheel visualisation (flow_vis's wheel) of flow `[2, H, W]` -> uint8 `[H, W, 3]` BGR.
+    """Colour-wheel visualisation (`emotive_core.colour_wheel`) of flow `[2, H, W]` -> uint8 `[H, W, 3]` BGR.
 
     `max_flow` (pixels) fixes the saturation radius; None normalises by the largest flow.
     Non-finite flow is shown black. A look-up table (`_wheel_lut`, 513 x 513 cells over the unit
-    disc) replaces flow_vis's per-pixel float64 maths: within a few levels of it, ~10x faster.
+    disc) replaces the wheel's per-pixel float64 maths: within a few levels of it, ~10x faster.
     """
     flow = np.asarray(flow)
     if flow.ndim != 3 or flow.shape[0] != 2 or 0 in flow.shape:

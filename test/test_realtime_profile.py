@@ -11,7 +11,7 @@ from emotive_ros.node import PARAMETERS, EmotiveNode
 
 def test_realtime_profile_is_valid_node_parameters() -> None:
     path = Path(__file__).resolve().parents[1] / "config" / "emotive_node_realtime.yaml"
-    values = yaml.safe_load(path.read_text())["emotive_node"]["ros__parameters"]
+    values = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
     declared = {p.name: p.default for p in PARAMETERS}
     assert set(values) <= set(declared), set(values) - set(declared)
     for name, value in values.items():
