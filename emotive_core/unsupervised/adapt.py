@@ -1,0 +1,255 @@
+"""`emotive-adapt`: fine-tune a checkpoint on a user's own recordings by self-supervision.
+
+    emotive-adapt --checkpoint C.pt --data REC [REC ...] --out C2.pt [--minutes 3]
+
+Each recording's last `HELD_BACK_FRACTION` (30 %) of its duration is held back: never trained on,
+scored (flow-warp loss, `score.py`) before and after, beside zero flow and the global-translation
+baseline. Training windows (100 ms, with the 100 ms before as the model's previous window) start at
+random times in the first 70 %. The loss is `loss.cmax_loss` on every refinement (RAFT's gamma
+weights), the events scaled like the network input (`score.auto_input_scale`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from emotive_core.errors import EmotiveError
+from emotive_core.io_utils import atomic_write
+from emotive_core.model.inference import Emotive, _scale_events, load_checkpoint, save_checkpoint
+from emotive_core.model.inputs import collate, prepare_inputs
+from emotive_core.model.losses import GAMMA
+from emotive_core.unsupervised.loss import REFERENCE_TAUS, TV_WEIGHT, cmax_loss
+from emotive_core.unsupervised.score import WindowScore, auto_input_scale, score_window, summarise
+from emotive_core.unsupervised.warp import event_coordinates
+from emotive_core.unsupervised.windows import (
+    HELD_BACK_FRACTION,
+    WINDOW_US,
+    held_back_split,
+    load_events,
+    window_events,
+    window_starts,
+)
+
+#: adaptation defaults (chosen on evbench seq 1 and atis_car, then kept for every recording)
+LEARNING_RATE = 1e-4
+MINUTES = 3.0
+CLIP_GRAD_NORM = 1.0
+
+
+class AdaptError(EmotiveError):
+    """Bad adaptation arguments: no recordings, a recording too short to train on and hold back."""
+
+
+@dataclass
+class Recording:
+    """A loaded recording with its training range and held-back window starts (us)."""
+
+    name: str
+    events: np.ndarray
+    size: tuple[int, int]
+    scale: float
+    train_t0: tuple[int, int]
+    held_back: list[int]
+
+
+def open_recording(path: str | os.PathLike[str], sensor_size: tuple[int, int] | None = None,
+                   window_us: int = WINDOW_US) -> Recording:
+    """Load `path` and split it: training window starts in `[t_first + dt, t_split - dt]`, held-back
+    window starts from `t_split` on."""
+    events, size = load_events(path, sensor_size)
+    t_split = held_back_split(events)
+    lo, hi = int(events["t"][0]) + window_us, t_split - window_us
+    held = window_starts(t_split, int(events["t"][-1]), window_us)
+    if hi < lo or not held:
+        raise AdaptError(f"{path}: {(int(events['t'][-1]) - int(events['t'][0])) / 1e6:.2f} s is too short to "
+                         f"train on {1 - HELD_BACK_FRACTION:.0%} and hold back {HELD_BACK_FRACTION:.0%} "
+                         f"in {window_us / 1e3:g} ms windows")
+    return Recording(Path(path).stem, events, size, auto_input_scale(size), (lo, hi), held)
+
+
+def window_batch(net: torch.nn.Module, rec: Recording, t0: int, window_us: int = WINDOW_US
+                 ) -> tuple[dict[str, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]:
+    """Model inputs of one window at the recording's input scale, and its events for the loss:
+    `xy` in px of the input grid (pixel centres: `(x + 0.5) s - 0.5`), `tau` in [0, 1]."""
+    prev, curr = window_events(rec.events, t0, window_us)
+    small = (max(1, math.ceil(rec.size[0] * rec.scale)), max(1, math.ceil(rec.size[1] * rec.scale)))
+    if rec.scale != 1.0:
+        prev_s, curr_s, small = _scale_events(prev, curr, rec.size, rec.scale)
+    else:
+        prev_s, curr_s = prev, curr
+    batch = collate([prepare_inputs(prev_s, curr_s, small, t0, window_us, net.cfg)])
+    xy, tau = event_coordinates(curr, t0, window_us)
+    return batch, ((xy + 0.5) * rec.scale - 0.5, tau)
+
+
+def adapt_step_loss(net: torch.nn.Module, batch: dict[str, torch.Tensor],
+                    events: tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+    """`cmax_loss` over every refinement, iteration k of N weighted `GAMMA^(N-k)` (as the supervised loss)."""
+    outputs = net(batch)
+    n = len(outputs)
+    total = torch.zeros(())
+    parts: dict[str, float] = {}
+    for k, out in enumerate(outputs, start=1):
+        loss, parts = cmax_loss(out, [events], REFERENCE_TAUS, TV_WEIGHT)
+        total = total + GAMMA ** (n - k) * loss
+    return total, parts
+
+
+def score_held_back(model: Emotive | None, rec: Recording, baseline: bool) -> list[WindowScore]:
+    """Scores of every held-back window (the model's warps, zero flow, the baseline when asked)."""
+    return [score_window(model, rec.events, rec.size, t0, WINDOW_US, rec.scale, baseline) for t0 in rec.held_back]
+
+
+def _merge(before: list[WindowScore], after: list[WindowScore]) -> list[dict[str, Any]]:
+    rows = []
+    for b, a in zip(before, after, strict=True):
+        row = {k: v for k, v in b.row().items()}
+        for m in ("model_trajectory", "model_linear"):
+            for kind in ("plain", "blurred"):
+                row[f"before_{m}_{kind}"] = row.pop(f"{m}_{kind}")
+                row[f"after_{m}_{kind}"] = getattr(a.fwl[m], kind)
+        row["before_median_abs_log_mid"] = row.pop("median_abs_log_mid", None)
+        row["after_median_abs_log_mid"] = a.median_abs_log_mid
+        rows.append(row)
+    return rows
+
+
+def _median(rows: list[dict[str, Any]], key: str) -> float:
+    vals = [r[key] for r in rows if r.get(key) is not None and math.isfinite(r[key])]
+    return float(np.median(vals)) if vals else math.nan
+
+
+def adapt(checkpoint: str | os.PathLike[str], data: Sequence[str | os.PathLike[str]], out: str | os.PathLike[str],
+          minutes: float = MINUTES, steps: int | None = None, lr: float = LEARNING_RATE, seed: int = 0,
+          sensor_size: tuple[int, int] | None = None, progress: bool = True) -> dict[str, Any]:
+    """Fine-tune `checkpoint` on `data` within `minutes` (or `steps`), write `out`; returns the report
+    (held-back scores before / after per recording and window)."""
+    if not data:
+        raise AdaptError("no recordings: pass --data REC [REC ...]")
+    recs = [open_recording(p, sensor_size) for p in data]
+    net, ckpt = load_checkpoint(checkpoint)
+    before_model = Emotive(net)
+    baseline_scores = {r.name: score_held_back(before_model, r, baseline=True) for r in recs}
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    net.train()
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    budget_s = None if minutes is None else float(minutes) * 60.0
+    t_begin = time.monotonic()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=steps, desc="emotive-adapt", unit="step", dynamic_ncols=True)
+    step, losses = 0, []
+    while (steps is None or step < steps) and (budget_s is None or time.monotonic() - t_begin < budget_s):
+        rec = recs[step % len(recs)]
+        t0 = int(rng.integers(rec.train_t0[0], rec.train_t0[1] + 1))
+        batch, events = window_batch(net, rec, t0)
+        if events[0].shape[0] < 2:
+            step += 1
+            continue
+        loss, parts = adapt_step_loss(net, batch, events)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), CLIP_GRAD_NORM)
+        opt.step()
+        step += 1
+        losses.append(float(loss.detach()))
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(loss=f"{losses[-1]:.4f}", focus=f"{parts['cmax_focus']:.3f}")
+    if bar is not None:
+        bar.close()
+    net.eval()
+    after_model = Emotive(net)
+    report: dict[str, Any] = {"checkpoint": str(checkpoint), "out": str(out), "steps": step,
+                              "elapsed_s": time.monotonic() - t_begin, "lr": lr, "window_us": WINDOW_US,
+                              "held_back_fraction": HELD_BACK_FRACTION, "recordings": {}}
+    for r in recs:
+        rows = _merge(baseline_scores[r.name], score_held_back(after_model, r, baseline=False))
+        keys = [k for k in rows[0] if k.endswith(("_plain", "_blurred", "_log_mid"))]
+        report["recordings"][r.name] = {"size": list(r.size), "input_scale": r.scale,
+                                        "held_back_windows": len(rows), "windows": rows,
+                                        "median": {k: _median(rows, k) for k in keys}}
+    extra = dict(ckpt.get("extra") or {})
+    extra["adapted"] = {"from": str(checkpoint), "recordings": [str(p) for p in data], "steps": step,
+                        "minutes": minutes, "lr": lr, "loss_first": losses[0] if losses else None,
+                        "loss_last": losses[-1] if losses else None}
+    save_checkpoint(out, net, extra)
+    return report
+
+
+def summary_lines(report: dict[str, Any]) -> list[str]:
+    """A markdown table of the held-back medians (blurred FWL) per recording."""
+    lines = ["| recording | windows | before (traj) | after (traj) | after (linear) | zero | global translation |"
+             " median abs ln M before / after |", "|---|---|---|---|---|---|---|---|"]
+    for name, r in report["recordings"].items():
+        m = r["median"]
+        lines.append(f"| {name} | {r['held_back_windows']} | {m['before_model_trajectory_blurred']:.3f} | "
+                     f"{m['after_model_trajectory_blurred']:.3f} | {m['after_model_linear_blurred']:.3f} | "
+                     f"{m['zero_blurred']:.3f} | {m['global_translation_blurred']:.3f} | "
+                     f"{m.get('before_median_abs_log_mid', math.nan):.3f} / "
+                     f"{m.get('after_median_abs_log_mid', math.nan):.3f} |")
+    return lines
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="emotive-adapt", description=__doc__.split("\n\n")[0])
+    p.add_argument("--checkpoint", required=True, help="checkpoint to start from (e.g. the default model)")
+    p.add_argument("--data", required=True, nargs="+", help="recordings (any readable format or exported .npz)")
+    p.add_argument("--out", required=True, help="adapted checkpoint to write")
+    p.add_argument("--minutes", type=float, default=MINUTES, help=f"time budget (default {MINUTES:g} min)")
+    p.add_argument("--steps", type=int, default=None, help="stop after this many steps (default: time budget)")
+    p.add_argument("--lr", type=float, default=LEARNING_RATE, help=f"Adam learning rate (default {LEARNING_RATE:g})")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--sensor-size", default=None, metavar="HxW", help="for files without one in their header")
+    p.add_argument("--report", default=None, help="also write the before / after report as JSON here")
+    p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def _sensor_size(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    h, sep, w = text.lower().partition("x")
+    if not sep or not h.isdigit() or not w.isdigit():
+        raise AdaptError(f"--sensor-size {text!r}: expected HxW, e.g. 480x640")
+    return int(h), int(w)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    try:
+        report = adapt(args.checkpoint, args.data, args.out, args.minutes, args.steps, args.lr, args.seed,
+                       _sensor_size(args.sensor_size), progress=not args.no_progress)
+    except EmotiveError as exc:
+        print(f"emotive-adapt: error: {exc}", file=sys.stderr)
+        return 2
+    if args.report:
+        with atomic_write(args.report) as tmp:
+            tmp.write_text(json.dumps(report, indent=2, allow_nan=True))
+    print(f"emotive-adapt: {report['steps']} steps in {report['elapsed_s']:.0f} s; held-back windows "
+          f"(last {HELD_BACK_FRACTION:.0%} of each recording), median blurred flow-warp loss:")
+    print("\n".join(summary_lines(report)))
+    print(f"emotive-adapt: wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,65 @@
+"""Self-supervised contrast-maximisation loss on unlabelled events, along the model's NURBS trajectories.
+
+Each event is warped along its pixel's trajectory `T` to several reference times (Shiba et al., ECCV
+2022, "Secrets of Event-Based Optical Flow": multi-reference focus; Hamann et al., ECCV 2024,
+MotionPriorCMax: non-linear per-pixel trajectories) and the blurred image of warped events is made
+sharp at every reference: `L = mean_ref var(IWE_0) / var(IWE_ref)` (the inverse flow-warp loss:
+1 for zero motion, smaller when the warp explains the events), plus a total-variation (Charbonnier)
+regulariser on the control points. See docs/design-choices.md, "Self-supervised loss".
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor
+
+from emotive_core.model.emotive import EmotiveOutput
+from emotive_core.unsupervised.fwl import BLUR_SIGMA_PX
+from emotive_core.unsupervised.iwe import gaussian_blur, image_of_warped_events
+from emotive_core.unsupervised.warp import event_trajectories, warp_by_trajectory
+
+#: reference times (fractions of the window): start, middle and end (Shiba et al. 2022, sec. 3.3)
+REFERENCE_TAUS = (0.0, 0.5, 1.0)
+#: weight of the total-variation term (design choice: smooth fields, a small fraction of the focus term)
+TV_WEIGHT = 0.05
+#: Charbonnier epsilon of the total variation, px
+TV_EPS = 1e-3
+
+
+def total_variation(control_points: Tensor) -> Tensor:
+    """Mean Charbonnier total variation of `[B, N_c, 2, H, W]` control points (px per px)."""
+    dx = control_points[..., :, 1:] - control_points[..., :, :-1]
+    dy = control_points[..., 1:, :] - control_points[..., :-1, :]
+    return torch.sqrt(dx * dx + TV_EPS**2).mean() + torch.sqrt(dy * dy + TV_EPS**2).mean()
+
+
+def focus_ratio(xy: Tensor, tau: Tensor, output: EmotiveOutput, b: int,
+                taus_ref: Sequence[float] = REFERENCE_TAUS) -> Tensor:
+    """`mean_ref var(blur IWE_0) / var(blur IWE_ref)` of one batch item's events `xy [N, 2]` (px at the
+    output's resolution) at window times `tau [N]`, warped along `output`'s trajectories."""
+    size = (int(output.control_points.shape[-2]), int(output.control_points.shape[-1]))
+    with torch.no_grad():
+        var0 = gaussian_blur(image_of_warped_events(xy, size), BLUR_SIGMA_PX).var(unbiased=False)
+    if xy.shape[0] < 2 or float(var0) <= 0.0:
+        return output.control_points.sum() * 0.0 + 1.0
+    traj = event_trajectories(output.control_points[b], output.weights[b], output.knots[b], output.degree, xy)
+    terms = []
+    for ref in taus_ref:
+        img = gaussian_blur(image_of_warped_events(warp_by_trajectory(xy, tau, traj, ref), size), BLUR_SIGMA_PX)
+        terms.append(var0 / img.var(unbiased=False).clamp_min(1e-12))
+    return torch.stack(terms).mean()
+
+
+def cmax_loss(output: EmotiveOutput, events: Sequence[tuple[Tensor, Tensor]],
+              taus_ref: Sequence[float] = REFERENCE_TAUS, tv_weight: float = TV_WEIGHT
+              ) -> tuple[Tensor, dict[str, float]]:
+    """Total self-supervised loss (scalar) and its parts for a batch: `events[b] = (xy [N, 2], tau [N])`
+    of batch item `b`, coordinates in px of the output's resolution, tau in [0, 1]."""
+    if len(events) != output.control_points.shape[0]:
+        raise ValueError(f"{len(events)} event sets for a batch of {output.control_points.shape[0]}")
+    focus = torch.stack([focus_ratio(xy, tau, output, b, taus_ref) for b, (xy, tau) in enumerate(events)]).mean()
+    tv = total_variation(output.control_points)
+    total = focus + float(tv_weight) * tv
+    return total, {"cmax_focus": float(focus.detach()), "cmax_tv": float(tv.detach())}
