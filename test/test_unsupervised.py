@@ -1,0 +1,147 @@
+"""Label-free scores and the self-supervised loss on synthetic events with known motion (and adapt)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy import ndimage
+
+from emotive_core.events import EVENT_DTYPE
+from emotive_core.model.emotive import EmotiveOutput
+from emotive_core.nurbs import clamped_knot_vector, uniform_interior_knots
+from emotive_core.unsupervised.baseline import global_translation, translation_flow
+from emotive_core.unsupervised.fwl import flow_warp_loss
+from emotive_core.unsupervised.iwe import gaussian_blur, image_of_warped_events
+from emotive_core.unsupervised.loss import cmax_loss
+from emotive_core.unsupervised.warp import event_trajectories, warp_by_flow, warp_by_trajectory
+
+H, W = 60, 80
+V = torch.tensor([7.3, -4.6])  # px per window
+
+
+def _moving_dots(v: torch.Tensor = V, n_dots: int = 120, n: int = 12_000, seed: int = 0
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Events of dots translating by `v` over the window, at integer pixels: `(xy [N, 2], tau [N])`."""
+    g = torch.Generator().manual_seed(seed)
+    dots = torch.rand(n_dots, 2, generator=g) * torch.tensor([W - 1.0, H - 1.0])
+    idx = torch.randint(0, n_dots, (n,), generator=g)
+    tau = torch.rand(n, generator=g).sort().values
+    xy = torch.round(dots[idx] + tau[:, None] * v)
+    keep = (xy[:, 0] >= 0) & (xy[:, 0] < W) & (xy[:, 1] >= 0) & (xy[:, 1] < H)
+    return xy[keep], tau[keep]
+
+
+def _linear_output(v: torch.Tensor, c: torch.Tensor, n_ctrl: int = 5, degree: int = 3) -> EmotiveOutput:
+    """A uniform cubic NURBS whose control points sit at `c * greville_i * v`: `T(tau) = c tau v` exactly."""
+    knots = clamped_knot_vector(uniform_interior_knots(n_ctrl, degree), degree)  # [m]
+    greville = torch.stack([knots[i + 1 : i + 1 + degree].mean() for i in range(n_ctrl)])  # [n_ctrl]
+    ctrl = (c * greville[:, None] * v[None, :])[None, :, :, None, None].expand(1, n_ctrl, 2, H, W)
+    return EmotiveOutput(ctrl, knots[None, :, None, None].expand(1, -1, H, W).contiguous(),
+                         torch.ones(1, n_ctrl, H, W), torch.ones(1, n_ctrl, H, W), ctrl[:, -1],
+                         torch.ones(1, 1, H, W), degree)
+
+
+def test_iwe_bilinear_splat_matches_hand_values_and_keeps_mass() -> None:
+    img = image_of_warped_events(torch.tensor([[2.25, 1.5], [0.0, 0.0]]), (4, 5))
+    want = np.zeros((4, 5))
+    want[1, 2], want[1, 3], want[2, 2], want[2, 3] = 0.75 * 0.5, 0.25 * 0.5, 0.75 * 0.5, 0.25 * 0.5
+    want[0, 0] = 1.0
+    np.testing.assert_allclose(img.numpy(), want, atol=1e-7)
+
+
+def test_gaussian_blur_matches_scipy() -> None:
+    img = torch.rand(2, 30, 40, dtype=torch.float64)
+    ref = ndimage.gaussian_filter(img[1].numpy(), 1.0, mode="constant", truncate=3.0)
+    np.testing.assert_allclose(gaussian_blur(img, 1.0)[1].numpy(), ref, atol=1e-12)
+
+
+def test_fwl_is_one_for_zero_flow_and_highest_for_the_true_flow() -> None:
+    xy, tau = _moving_dots()
+    zero = flow_warp_loss(xy, warp_by_flow(xy, tau, torch.zeros(2, H, W)), (H, W))
+    assert zero.plain == 1.0 and zero.blurred == 1.0
+    scores = {name: flow_warp_loss(xy, warp_by_flow(xy, tau, translation_flow(v, (H, W))), (H, W))
+              for name, v in {"true": V, "half": 0.5 * V, "more": 1.4 * V, "reverse": -V,
+                              "perpendicular": torch.tensor([4.6, 7.3])}.items()}
+    for kind in ("plain", "blurred"):
+        best = max(scores, key=lambda k: getattr(scores[k], kind))
+        assert best == "true", (kind, scores)
+        assert getattr(scores["true"], kind) > 2.0
+
+
+def test_trajectory_warp_of_a_linear_nurbs_equals_the_flow_warp() -> None:
+    xy, tau = _moving_dots()
+    out = _linear_output(V, torch.tensor(1.0))
+    traj = event_trajectories(out.control_points[0], out.weights[0], out.knots[0], out.degree, xy)
+    for ref in (0.0, 0.5, 1.0):
+        np.testing.assert_allclose(warp_by_trajectory(xy, tau, traj, ref).numpy(),
+                                   warp_by_flow(xy, tau, translation_flow(V, (H, W)), ref).numpy(), atol=1e-4)
+
+
+def test_global_translation_baseline_recovers_a_known_translation() -> None:
+    xy, tau = _moving_dots()
+    v = global_translation(xy, tau, (H, W))
+    assert torch.allclose(v, V, atol=0.3), v
+
+
+def test_cmax_loss_gradient_points_towards_the_true_motion() -> None:
+    xy, tau = _moving_dots()
+    grads = {}
+    for c0 in (0.5, 1.5):
+        c = torch.tensor(c0, requires_grad=True)
+        loss, parts = cmax_loss(_linear_output(V, c), [(xy, tau)], tv_weight=0.0)
+        loss.backward()
+        grads[c0] = float(c.grad)
+    assert grads[0.5] < 0.0 < grads[1.5], grads  # descent moves c towards 1 from both sides
+    with torch.no_grad():
+        at_true = cmax_loss(_linear_output(V, torch.tensor(1.0)), [(xy, tau)], tv_weight=0.0)[0]
+        at_zero = cmax_loss(_linear_output(V, torch.tensor(0.0)), [(xy, tau)], tv_weight=0.0)[0]
+    assert float(at_zero) == pytest.approx(1.0) and float(at_true) < 0.5
+
+
+def _write_recording(path, seconds: float = 1.0, v_px_s: tuple[float, float] = (40.0, 20.0)) -> None:
+    """An npz recording of dots translating at `v_px_s` on a 48 x 64 sensor."""
+    g = np.random.default_rng(0)
+    n = int(20_000 * seconds)
+    t = np.sort(g.integers(0, int(seconds * 1e6), n))
+    dots = g.uniform(0, [64, 48], (60, 2))
+    idx = g.integers(0, 60, n)
+    x = np.mod(dots[idx, 0] + t * 1e-6 * v_px_s[0], 64).astype(int)
+    y = np.mod(dots[idx, 1] + t * 1e-6 * v_px_s[1], 48).astype(int)
+    ev = np.empty(n, EVENT_DTYPE)
+    ev["x"], ev["y"], ev["t"], ev["p"] = x, y, t, g.integers(0, 2, n)
+    np.savez(path, x=ev["x"], y=ev["y"], t=ev["t"], p=ev["p"], sensor_size=np.array([48, 64]))
+
+
+def test_adapt_writes_a_checkpoint_that_loads_like_any_other(tmp_path) -> None:
+    from emotive_core.model.inference import Emotive
+    from emotive_core.unsupervised import adapt as adapt_mod
+    from tiny_model import TINY
+
+    src = tmp_path / "tiny.pt"
+    Emotive.from_config({"variant": "emotive", **TINY}, seed=0).save_checkpoint(src)
+    rec = tmp_path / "rec.npz"
+    _write_recording(rec)
+    out = tmp_path / "adapted.pt"
+    rc = adapt_mod.main(["--checkpoint", str(src), "--data", str(rec), "--out", str(out), "--steps", "2",
+                         "--report", str(tmp_path / "r.json"), "--no-progress"])
+    assert rc == 0
+    before, after = Emotive.from_checkpoint(src), Emotive.from_checkpoint(out)
+    assert after.meta["extra"]["adapted"]["steps"] == 2
+    diff = [float((a - b).detach().abs().max()) for a, b in zip(after.net.parameters(), before.net.parameters(), strict=True)]
+    assert max(diff) > 0.0  # the weights moved
+    import json
+
+    report = json.loads((tmp_path / "r.json").read_text())
+    r = report["recordings"]["rec"]
+    assert r["held_back_windows"] == 2 and r["median"]["zero_blurred"] == 1.0
+    assert r["median"]["global_translation_blurred"] > 1.0
+
+
+def test_adapt_refuses_a_recording_too_short(tmp_path) -> None:
+    from emotive_core.unsupervised.adapt import AdaptError, open_recording
+
+    rec = tmp_path / "short.npz"
+    _write_recording(rec, seconds=0.25)
+    with pytest.raises(AdaptError, match="too short"):
+        open_recording(rec)
