@@ -12,6 +12,10 @@ vs ground-truth flow magnitude (the supplementary's figure: mean and std of the 
 
 Out dir: `metrics.json`, `metrics.md`, `error_vs_amplitude.png`, `per_condition_epe.png`,
 `per_condition_log_mid.png`, `samples/*.png` (prediction beside ground truth).
+
+Without labels: `emotive-eval --unlabelled REC [REC ...] [--checkpoint C] --out DIR` scores a model
+(default: the embedded one) on recordings by the flow-warp loss, beside zero flow and the best
+global translation, in 100 ms windows (emotive_core/unsupervised/report.py).
 """
 
 from __future__ import annotations
@@ -325,7 +329,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a checkpoint to evaluate (repeatable)")
     p.add_argument("--baseline", action="append", default=[], choices=BASELINES,
                    help="a baseline to evaluate beside them: zero = flow 0, M = 1 (repeatable)")
-    p.add_argument("--data", required=True, help="dataset root in the CarlaEvent3D layout")
+    p.add_argument("--data", default=None, help="dataset root in the CarlaEvent3D layout (required without "
+                   "--unlabelled)")
+    p.add_argument("--unlabelled", nargs="+", default=None, metavar="REC",
+                   help="score on recordings without labels (flow-warp loss in 100 ms windows) instead")
+    p.add_argument("--input-scale", type=float, default=None,
+                   help="--unlabelled: network input scale (default: longer side 160 px)")
+    p.add_argument("--sensor-size", default=None, metavar="HxW",
+                   help="--unlabelled: sensor size for files without one")
     p.add_argument("--split", default="test", help="train, val or test (default test)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--iters", type=int, default=None, help="GRU refinements (default: each model's config)")
@@ -343,7 +354,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.unlabelled:
+        return _main_unlabelled(args)
     try:
+        if args.data is None:
+            raise EvalError("--data is required (or --unlabelled REC ...)")
         from emotive_core.data.carla import CarlaEvent3D
 
         dev = torch.device(args.device)
@@ -361,6 +376,34 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{name}: EPE {o.get('epe', math.nan):.3f} px, Fl {o.get('fl', math.nan):.2f} %, "
               f"log-mid {o.get('log_mid', math.nan):.1f}")
     print(f"emotive-eval: report in {args.out}/metrics.md")
+    return 0
+
+
+def _main_unlabelled(args: argparse.Namespace) -> int:
+    """`--unlabelled`: label-free scores of one checkpoint (default: the embedded model)."""
+    from emotive_core.model.inference import Emotive, default_checkpoint
+    from emotive_core.unsupervised.adapt import parse_sensor_size
+    from emotive_core.unsupervised.report import evaluate_unlabelled, summary_lines
+
+    try:
+        if len(args.checkpoint) > 1 or args.baseline:
+            raise EvalError("--unlabelled scores one --checkpoint (zero flow and the global-translation "
+                            "baseline are always in the report)")
+        spec = args.checkpoint[0] if args.checkpoint else str(default_checkpoint() or "")
+        if not spec:
+            raise EvalError("no --checkpoint and this build ships no default model")
+        name, sep, path = spec.partition("=")
+        if not sep:
+            name, path = Path(spec).stem, spec
+        model = Emotive.from_checkpoint(path, device=args.device, precision=args.precision)
+        report = evaluate_unlabelled(model, name, args.unlabelled, args.out, input_scale=args.input_scale,
+                                     sensor_size=parse_sensor_size(args.sensor_size),
+                                     progress=not args.no_progress)
+    except EmotiveError as exc:
+        print(f"emotive-eval: error: {exc}", file=sys.stderr)
+        return 2
+    print("\n".join(summary_lines(report)))
+    print(f"emotive-eval: report in {args.out}/unlabelled.md")
     return 0
 
 

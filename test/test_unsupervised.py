@@ -145,3 +145,28 @@ def test_adapt_refuses_a_recording_too_short(tmp_path) -> None:
     _write_recording(rec, seconds=0.25)
     with pytest.raises(AdaptError, match="too short"):
         open_recording(rec)
+
+
+def test_eval_unlabelled_writes_the_report_and_pictures(tmp_path) -> None:
+    import json
+
+    from emotive_core.evaluate import main as eval_main
+    from emotive_core.model.inference import Emotive
+    from tiny_model import TINY
+
+    ckpt = tmp_path / "tiny.pt"
+    Emotive.from_config({"variant": "emotive", **TINY}, seed=0).save_checkpoint(ckpt)
+    rec = tmp_path / "rec.npz"
+    _write_recording(rec, seconds=0.5)
+    out = tmp_path / "eval"
+    assert eval_main(["--unlabelled", str(rec), "--checkpoint", str(ckpt), "--out", str(out), "--no-progress"]) == 0
+    report = json.loads((out / "unlabelled.json").read_text())
+    r = report["recordings"]["rec"]
+    assert len(r["windows"]) == 3 and report["window_us"] == 100_000
+    for w in r["windows"]:
+        assert w["zero_plain"] == 1.0 and w["zero_blurred"] == 1.0
+        # dots move (4, 2) px per window: the baseline finds it (a translation by construction)
+        assert abs(w["baseline_vx"] - 4.0) < 0.5 and abs(w["baseline_vy"] - 2.0) < 0.5
+        assert w["global_translation_blurred"] > 1.2
+    assert {p.name for p in out.iterdir()} == {"unlabelled.json", "unlabelled.md", "rec_iwe.png", "rec_fwl.png"}
+    assert "global translation" in (out / "unlabelled.md").read_text()

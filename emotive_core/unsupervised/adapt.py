@@ -222,7 +222,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _sensor_size(text: str | None) -> tuple[int, int] | None:
+def parse_sensor_size(text: str | None) -> tuple[int, int] | None:
+    """`"HxW"` -> `(H, W)`; None stays None."""
     if text is None:
         return None
     h, sep, w = text.lower().partition("x")
@@ -237,7 +238,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         torch.set_num_threads(args.threads)
     try:
         report = adapt(args.checkpoint, args.data, args.out, args.minutes, args.steps, args.lr, args.seed,
-                       _sensor_size(args.sensor_size), progress=not args.no_progress)
+                       parse_sensor_size(args.sensor_size), progress=not args.no_progress)
     except EmotiveError as exc:
         print(f"emotive-adapt: error: {exc}", file=sys.stderr)
         return 2

@@ -5,7 +5,10 @@ Each event is warped along its pixel's trajectory `T` to several reference times
 MotionPriorCMax: non-linear per-pixel trajectories) and the blurred image of warped events is made
 sharp at every reference: `L = mean_ref var(IWE_0) / var(IWE_ref)` (the inverse flow-warp loss:
 1 for zero motion, smaller when the warp explains the events), plus a total-variation (Charbonnier)
-regulariser on the control points. See docs/design-choices.md, "Self-supervised loss".
+regulariser on the control points. The same focus term is also taken for the linear warp by the flow
+at tau = 1, `T(1)`: with a per-pixel trajectory alone the warp can bend so that every event of a
+pixel lands on one point at every reference (event collapse, seen on real recordings); a linear warp
+cannot, and it ties `T(1)` to the events. See docs/design-choices.md, "Self-supervised loss".
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from torch import Tensor
 from emotive_core.model.emotive import EmotiveOutput
 from emotive_core.unsupervised.fwl import BLUR_SIGMA_PX
 from emotive_core.unsupervised.iwe import gaussian_blur, image_of_warped_events
-from emotive_core.unsupervised.warp import event_trajectories, warp_by_trajectory
+from emotive_core.unsupervised.warp import event_trajectories, warp_by_flow, warp_by_trajectory
 
 #: reference times (fractions of the window): start, middle and end (Shiba et al. 2022, sec. 3.3)
 REFERENCE_TAUS = (0.0, 0.5, 1.0)
@@ -37,8 +40,9 @@ def total_variation(control_points: Tensor) -> Tensor:
 
 def focus_ratio(xy: Tensor, tau: Tensor, output: EmotiveOutput, b: int,
                 taus_ref: Sequence[float] = REFERENCE_TAUS) -> Tensor:
-    """`mean_ref var(blur IWE_0) / var(blur IWE_ref)` of one batch item's events `xy [N, 2]` (px at the
-    output's resolution) at window times `tau [N]`, warped along `output`'s trajectories."""
+    """`mean var(blur IWE_0) / var(blur IWE_ref)` over the references and the two warps (trajectory,
+    linear by `T(1)`) of one batch item's events `xy [N, 2]` (px at the output's resolution) at window
+    times `tau [N]`."""
     size = (int(output.control_points.shape[-2]), int(output.control_points.shape[-1]))
     with torch.no_grad():
         var0 = gaussian_blur(image_of_warped_events(xy, size), BLUR_SIGMA_PX).var(unbiased=False)
@@ -47,8 +51,9 @@ def focus_ratio(xy: Tensor, tau: Tensor, output: EmotiveOutput, b: int,
     traj = event_trajectories(output.control_points[b], output.weights[b], output.knots[b], output.degree, xy)
     terms = []
     for ref in taus_ref:
-        img = gaussian_blur(image_of_warped_events(warp_by_trajectory(xy, tau, traj, ref), size), BLUR_SIGMA_PX)
-        terms.append(var0 / img.var(unbiased=False).clamp_min(1e-12))
+        for warped in (warp_by_trajectory(xy, tau, traj, ref), warp_by_flow(xy, tau, output.flow[b], ref)):
+            img = gaussian_blur(image_of_warped_events(warped, size), BLUR_SIGMA_PX)
+            terms.append(var0 / img.var(unbiased=False).clamp_min(1e-12))
     return torch.stack(terms).mean()
 
 
