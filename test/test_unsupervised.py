@@ -20,8 +20,9 @@ H, W = 60, 80
 V = torch.tensor([7.3, -4.6])  # px per window
 
 
-def _moving_dots(v: torch.Tensor = V, n_dots: int = 120, n: int = 12_000, seed: int = 0
-                 ) -> tuple[torch.Tensor, torch.Tensor]:
+def _moving_dots(
+    v: torch.Tensor = V, n_dots: int = 120, n: int = 12_000, seed: int = 0
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Events of dots translating by `v` over the window, at integer pixels: `(xy [N, 2], tau [N])`."""
     g = torch.Generator().manual_seed(seed)
     dots = torch.rand(n_dots, 2, generator=g) * torch.tensor([W - 1.0, H - 1.0])
@@ -37,9 +38,15 @@ def _linear_output(v: torch.Tensor, c: torch.Tensor, n_ctrl: int = 5, degree: in
     knots = clamped_knot_vector(uniform_interior_knots(n_ctrl, degree), degree)  # [m]
     greville = torch.stack([knots[i + 1 : i + 1 + degree].mean() for i in range(n_ctrl)])  # [n_ctrl]
     ctrl = (c * greville[:, None] * v[None, :])[None, :, :, None, None].expand(1, n_ctrl, 2, H, W)
-    return EmotiveOutput(ctrl, knots[None, :, None, None].expand(1, -1, H, W).contiguous(),
-                         torch.ones(1, n_ctrl, H, W), torch.ones(1, n_ctrl, H, W), ctrl[:, -1],
-                         torch.ones(1, 1, H, W), degree)
+    return EmotiveOutput(
+        ctrl,
+        knots[None, :, None, None].expand(1, -1, H, W).contiguous(),
+        torch.ones(1, n_ctrl, H, W),
+        torch.ones(1, n_ctrl, H, W),
+        ctrl[:, -1],
+        torch.ones(1, 1, H, W),
+        degree,
+    )
 
 
 def test_iwe_bilinear_splat_matches_hand_values_and_keeps_mass() -> None:
@@ -60,9 +67,16 @@ def test_fwl_is_one_for_zero_flow_and_highest_for_the_true_flow() -> None:
     xy, tau = _moving_dots()
     zero = flow_warp_loss(xy, warp_by_flow(xy, tau, torch.zeros(2, H, W)), (H, W))
     assert zero.plain == 1.0 and zero.blurred == 1.0
-    scores = {name: flow_warp_loss(xy, warp_by_flow(xy, tau, translation_flow(v, (H, W))), (H, W))
-              for name, v in {"true": V, "half": 0.5 * V, "more": 1.4 * V, "reverse": -V,
-                              "perpendicular": torch.tensor([4.6, 7.3])}.items()}
+    scores = {
+        name: flow_warp_loss(xy, warp_by_flow(xy, tau, translation_flow(v, (H, W))), (H, W))
+        for name, v in {
+            "true": V,
+            "half": 0.5 * V,
+            "more": 1.4 * V,
+            "reverse": -V,
+            "perpendicular": torch.tensor([4.6, 7.3]),
+        }.items()
+    }
     for kind in ("plain", "blurred"):
         best = max(scores, key=lambda k: getattr(scores[k], kind))
         assert best == "true", (kind, scores)
@@ -74,8 +88,11 @@ def test_trajectory_warp_of_a_linear_nurbs_equals_the_flow_warp() -> None:
     out = _linear_output(V, torch.tensor(1.0))
     traj = event_trajectories(out.control_points[0], out.weights[0], out.knots[0], out.degree, xy)
     for ref in (0.0, 0.5, 1.0):
-        np.testing.assert_allclose(warp_by_trajectory(xy, tau, traj, ref).numpy(),
-                                   warp_by_flow(xy, tau, translation_flow(V, (H, W)), ref).numpy(), atol=1e-4)
+        np.testing.assert_allclose(
+            warp_by_trajectory(xy, tau, traj, ref).numpy(),
+            warp_by_flow(xy, tau, translation_flow(V, (H, W)), ref).numpy(),
+            atol=1e-4,
+        )
 
 
 def test_global_translation_baseline_recovers_a_known_translation() -> None:
@@ -114,21 +131,38 @@ def _write_recording(path, seconds: float = 1.0, v_px_s: tuple[float, float] = (
 
 
 def test_adapt_writes_a_checkpoint_that_loads_like_any_other(tmp_path) -> None:
+    from tiny_model import TINY
+
     from emotive_core.model.inference import Emotive
     from emotive_core.unsupervised import adapt as adapt_mod
-    from tiny_model import TINY
 
     src = tmp_path / "tiny.pt"
     Emotive.from_config({"variant": "emotive", **TINY}, seed=0).save_checkpoint(src)
     rec = tmp_path / "rec.npz"
     _write_recording(rec)
     out = tmp_path / "adapted.pt"
-    rc = adapt_mod.main(["--checkpoint", str(src), "--data", str(rec), "--out", str(out), "--steps", "2",
-                         "--report", str(tmp_path / "r.json"), "--no-progress"])
+    rc = adapt_mod.main(
+        [
+            "--checkpoint",
+            str(src),
+            "--data",
+            str(rec),
+            "--out",
+            str(out),
+            "--steps",
+            "2",
+            "--report",
+            str(tmp_path / "r.json"),
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     before, after = Emotive.from_checkpoint(src), Emotive.from_checkpoint(out)
     assert after.meta["extra"]["adapted"]["steps"] == 2
-    diff = [float((a - b).detach().abs().max()) for a, b in zip(after.net.parameters(), before.net.parameters(), strict=True)]
+    diff = [
+        float((a - b).detach().abs().max())
+        for a, b in zip(after.net.parameters(), before.net.parameters(), strict=True)
+    ]
     assert max(diff) > 0.0  # the weights moved
     import json
 
@@ -150,16 +184,20 @@ def test_adapt_refuses_a_recording_too_short(tmp_path) -> None:
 def test_eval_unlabelled_writes_the_report_and_pictures(tmp_path) -> None:
     import json
 
+    from tiny_model import TINY
+
     from emotive_core.evaluate import main as eval_main
     from emotive_core.model.inference import Emotive
-    from tiny_model import TINY
 
     ckpt = tmp_path / "tiny.pt"
     Emotive.from_config({"variant": "emotive", **TINY}, seed=0).save_checkpoint(ckpt)
     rec = tmp_path / "rec.npz"
     _write_recording(rec, seconds=0.5)
     out = tmp_path / "eval"
-    assert eval_main(["--unlabelled", str(rec), "--checkpoint", str(ckpt), "--out", str(out), "--no-progress"]) == 0
+    assert (
+        eval_main(["--unlabelled", str(rec), "--checkpoint", str(ckpt), "--out", str(out), "--no-progress"])
+        == 0
+    )
     report = json.loads((out / "unlabelled.json").read_text())
     r = report["recordings"]["rec"]
     assert len(r["windows"]) == 3 and report["window_us"] == 100_000
@@ -168,5 +206,10 @@ def test_eval_unlabelled_writes_the_report_and_pictures(tmp_path) -> None:
         # dots move (4, 2) px per window: the baseline finds it (a translation by construction)
         assert abs(w["baseline_vx"] - 4.0) < 0.5 and abs(w["baseline_vy"] - 2.0) < 0.5
         assert w["global_translation_blurred"] > 1.2
-    assert {p.name for p in out.iterdir()} == {"unlabelled.json", "unlabelled.md", "rec_iwe.png", "rec_fwl.png"}
+    assert {p.name for p in out.iterdir()} == {
+        "unlabelled.json",
+        "unlabelled.md",
+        "rec_iwe.png",
+        "rec_fwl.png",
+    }
     assert "global translation" in (out / "unlabelled.md").read_text()

@@ -31,7 +31,7 @@ from emotive_core.model.inference import Emotive, _scale_events, load_checkpoint
 from emotive_core.model.inputs import collate, prepare_inputs
 from emotive_core.model.losses import GAMMA
 from emotive_core.unsupervised.loss import REFERENCE_TAUS, TV_WEIGHT, cmax_loss
-from emotive_core.unsupervised.score import WindowScore, auto_input_scale, score_window, summarise
+from emotive_core.unsupervised.score import WindowScore, auto_input_scale, score_window
 from emotive_core.unsupervised.warp import event_coordinates
 from emotive_core.unsupervised.windows import (
     HELD_BACK_FRACTION,
@@ -64,8 +64,9 @@ class Recording:
     held_back: list[int]
 
 
-def open_recording(path: str | os.PathLike[str], sensor_size: tuple[int, int] | None = None,
-                   window_us: int = WINDOW_US) -> Recording:
+def open_recording(
+    path: str | os.PathLike[str], sensor_size: tuple[int, int] | None = None, window_us: int = WINDOW_US
+) -> Recording:
     """Load `path` and split it: training window starts in `[t_first + dt, t_split - dt]`, held-back
     window starts from `t_split` on."""
     events, size = load_events(path, sensor_size)
@@ -73,14 +74,17 @@ def open_recording(path: str | os.PathLike[str], sensor_size: tuple[int, int] | 
     lo, hi = int(events["t"][0]) + window_us, t_split - window_us
     held = window_starts(t_split, int(events["t"][-1]), window_us)
     if hi < lo or not held:
-        raise AdaptError(f"{path}: {(int(events['t'][-1]) - int(events['t'][0])) / 1e6:.2f} s is too short to "
-                         f"train on {1 - HELD_BACK_FRACTION:.0%} and hold back {HELD_BACK_FRACTION:.0%} "
-                         f"in {window_us / 1e3:g} ms windows")
+        raise AdaptError(
+            f"{path}: {(int(events['t'][-1]) - int(events['t'][0])) / 1e6:.2f} s is too short to "
+            f"train on {1 - HELD_BACK_FRACTION:.0%} and hold back {HELD_BACK_FRACTION:.0%} "
+            f"in {window_us / 1e3:g} ms windows"
+        )
     return Recording(Path(path).stem, events, size, auto_input_scale(size), (lo, hi), held)
 
 
-def window_batch(net: torch.nn.Module, rec: Recording, t0: int, window_us: int = WINDOW_US
-                 ) -> tuple[dict[str, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]:
+def window_batch(
+    net: torch.nn.Module, rec: Recording, t0: int, window_us: int = WINDOW_US
+) -> tuple[dict[str, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]:
     """Model inputs of one window at the recording's input scale, and its events for the loss:
     `xy` in px of the input grid (pixel centres: `(x + 0.5) s - 0.5`), `tau` in [0, 1]."""
     prev, curr = window_events(rec.events, t0, window_us)
@@ -94,8 +98,9 @@ def window_batch(net: torch.nn.Module, rec: Recording, t0: int, window_us: int =
     return batch, ((xy + 0.5) * rec.scale - 0.5, tau)
 
 
-def adapt_step_loss(net: torch.nn.Module, batch: dict[str, torch.Tensor],
-                    events: tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+def adapt_step_loss(
+    net: torch.nn.Module, batch: dict[str, torch.Tensor], events: tuple[torch.Tensor, torch.Tensor]
+) -> tuple[torch.Tensor, dict[str, float]]:
     """`cmax_loss` over every refinement, iteration k of N weighted `GAMMA^(N-k)` (as the supervised loss)."""
     outputs = net(batch)
     n = len(outputs)
@@ -109,7 +114,9 @@ def adapt_step_loss(net: torch.nn.Module, batch: dict[str, torch.Tensor],
 
 def score_held_back(model: Emotive | None, rec: Recording, baseline: bool) -> list[WindowScore]:
     """Scores of every held-back window (the model's warps, zero flow, the baseline when asked)."""
-    return [score_window(model, rec.events, rec.size, t0, WINDOW_US, rec.scale, baseline) for t0 in rec.held_back]
+    return [
+        score_window(model, rec.events, rec.size, t0, WINDOW_US, rec.scale, baseline) for t0 in rec.held_back
+    ]
 
 
 def _merge(before: list[WindowScore], after: list[WindowScore]) -> list[dict[str, Any]]:
@@ -131,9 +138,17 @@ def _median(rows: list[dict[str, Any]], key: str) -> float:
     return float(np.median(vals)) if vals else math.nan
 
 
-def adapt(checkpoint: str | os.PathLike[str], data: Sequence[str | os.PathLike[str]], out: str | os.PathLike[str],
-          minutes: float = MINUTES, steps: int | None = None, lr: float = LEARNING_RATE, seed: int = 0,
-          sensor_size: tuple[int, int] | None = None, progress: bool = True) -> dict[str, Any]:
+def adapt(
+    checkpoint: str | os.PathLike[str],
+    data: Sequence[str | os.PathLike[str]],
+    out: str | os.PathLike[str],
+    minutes: float = MINUTES,
+    steps: int | None = None,
+    lr: float = LEARNING_RATE,
+    seed: int = 0,
+    sensor_size: tuple[int, int] | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
     """Fine-tune `checkpoint` on `data` within `minutes` (or `steps`), write `out`; returns the report
     (held-back scores before / after per recording and window)."""
     if not data:
@@ -175,45 +190,73 @@ def adapt(checkpoint: str | os.PathLike[str], data: Sequence[str | os.PathLike[s
         bar.close()
     net.eval()
     after_model = Emotive(net)
-    report: dict[str, Any] = {"checkpoint": str(checkpoint), "out": str(out), "steps": step,
-                              "elapsed_s": time.monotonic() - t_begin, "lr": lr, "window_us": WINDOW_US,
-                              "held_back_fraction": HELD_BACK_FRACTION, "recordings": {}}
+    report: dict[str, Any] = {
+        "checkpoint": str(checkpoint),
+        "out": str(out),
+        "steps": step,
+        "elapsed_s": time.monotonic() - t_begin,
+        "lr": lr,
+        "window_us": WINDOW_US,
+        "held_back_fraction": HELD_BACK_FRACTION,
+        "recordings": {},
+    }
     for r in recs:
         rows = _merge(baseline_scores[r.name], score_held_back(after_model, r, baseline=False))
         keys = [k for k in rows[0] if k.endswith(("_plain", "_blurred", "_log_mid"))]
-        report["recordings"][r.name] = {"size": list(r.size), "input_scale": r.scale,
-                                        "held_back_windows": len(rows), "windows": rows,
-                                        "median": {k: _median(rows, k) for k in keys}}
+        report["recordings"][r.name] = {
+            "size": list(r.size),
+            "input_scale": r.scale,
+            "held_back_windows": len(rows),
+            "windows": rows,
+            "median": {k: _median(rows, k) for k in keys},
+        }
     extra = dict(ckpt.get("extra") or {})
-    extra["adapted"] = {"from": str(checkpoint), "recordings": [str(p) for p in data], "steps": step,
-                        "minutes": minutes, "lr": lr, "loss_first": losses[0] if losses else None,
-                        "loss_last": losses[-1] if losses else None}
+    extra["adapted"] = {
+        "from": str(checkpoint),
+        "recordings": [str(p) for p in data],
+        "steps": step,
+        "minutes": minutes,
+        "lr": lr,
+        "loss_first": losses[0] if losses else None,
+        "loss_last": losses[-1] if losses else None,
+    }
     save_checkpoint(out, net, extra)
     return report
 
 
 def summary_lines(report: dict[str, Any]) -> list[str]:
     """A markdown table of the held-back medians (blurred FWL) per recording."""
-    lines = ["| recording | windows | before (traj) | after (traj) | after (linear) | zero | global translation |"
-             " median abs ln M before / after |", "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| recording | windows | before (traj) | after (traj) | after (linear) | zero | global translation |"
+        " median abs ln M before / after |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for name, r in report["recordings"].items():
         m = r["median"]
-        lines.append(f"| {name} | {r['held_back_windows']} | {m['before_model_trajectory_blurred']:.3f} | "
-                     f"{m['after_model_trajectory_blurred']:.3f} | {m['after_model_linear_blurred']:.3f} | "
-                     f"{m['zero_blurred']:.3f} | {m['global_translation_blurred']:.3f} | "
-                     f"{m.get('before_median_abs_log_mid', math.nan):.3f} / "
-                     f"{m.get('after_median_abs_log_mid', math.nan):.3f} |")
+        lines.append(
+            f"| {name} | {r['held_back_windows']} | {m['before_model_trajectory_blurred']:.3f} | "
+            f"{m['after_model_trajectory_blurred']:.3f} | {m['after_model_linear_blurred']:.3f} | "
+            f"{m['zero_blurred']:.3f} | {m['global_translation_blurred']:.3f} | "
+            f"{m.get('before_median_abs_log_mid', math.nan):.3f} / "
+            f"{m.get('after_median_abs_log_mid', math.nan):.3f} |"
+        )
     return lines
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="emotive-adapt", description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint", required=True, help="checkpoint to start from (e.g. the default model)")
-    p.add_argument("--data", required=True, nargs="+", help="recordings (any readable format or exported .npz)")
+    p.add_argument(
+        "--data", required=True, nargs="+", help="recordings (any readable format or exported .npz)"
+    )
     p.add_argument("--out", required=True, help="adapted checkpoint to write")
     p.add_argument("--minutes", type=float, default=MINUTES, help=f"time budget (default {MINUTES:g} min)")
-    p.add_argument("--steps", type=int, default=None, help="stop after this many steps (default: time budget)")
-    p.add_argument("--lr", type=float, default=LEARNING_RATE, help=f"Adam learning rate (default {LEARNING_RATE:g})")
+    p.add_argument(
+        "--steps", type=int, default=None, help="stop after this many steps (default: time budget)"
+    )
+    p.add_argument(
+        "--lr", type=float, default=LEARNING_RATE, help=f"Adam learning rate (default {LEARNING_RATE:g})"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sensor-size", default=None, metavar="HxW", help="for files without one in their header")
     p.add_argument("--report", default=None, help="also write the before / after report as JSON here")
@@ -237,16 +280,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     try:
-        report = adapt(args.checkpoint, args.data, args.out, args.minutes, args.steps, args.lr, args.seed,
-                       parse_sensor_size(args.sensor_size), progress=not args.no_progress)
+        report = adapt(
+            args.checkpoint,
+            args.data,
+            args.out,
+            args.minutes,
+            args.steps,
+            args.lr,
+            args.seed,
+            parse_sensor_size(args.sensor_size),
+            progress=not args.no_progress,
+        )
     except EmotiveError as exc:
         print(f"emotive-adapt: error: {exc}", file=sys.stderr)
         return 2
     if args.report:
         with atomic_write(args.report) as tmp:
             tmp.write_text(json.dumps(report, indent=2, allow_nan=True))
-    print(f"emotive-adapt: {report['steps']} steps in {report['elapsed_s']:.0f} s; held-back windows "
-          f"(last {HELD_BACK_FRACTION:.0%} of each recording), median blurred flow-warp loss:")
+    print(
+        f"emotive-adapt: {report['steps']} steps in {report['elapsed_s']:.0f} s; held-back windows "
+        f"(last {HELD_BACK_FRACTION:.0%} of each recording), median blurred flow-warp loss:"
+    )
     print("\n".join(summary_lines(report)))
     print(f"emotive-adapt: wrote {args.out}")
     return 0

@@ -41,11 +41,14 @@ class ReferenceImage:
         img = image_of_warped_events(warped_xy.detach(), self.size)
         if self.var_plain <= 0.0:
             return FlowWarpLoss(float("nan"), float("nan"))
-        return FlowWarpLoss(float(img.var(unbiased=False)) / self.var_plain,
-                            float(gaussian_blur(img, self.sigma).var(unbiased=False)) / self.var_blurred)
+        return FlowWarpLoss(
+            float(img.var(unbiased=False)) / self.var_plain,
+            float(gaussian_blur(img, self.sigma).var(unbiased=False)) / self.var_blurred,
+        )
 
 
-def flow_warp_loss(xy: Tensor, warped_xy: Tensor, size: tuple[int, int],
-                   sigma: float = BLUR_SIGMA_PX) -> FlowWarpLoss:
+def flow_warp_loss(
+    xy: Tensor, warped_xy: Tensor, size: tuple[int, int], sigma: float = BLUR_SIGMA_PX
+) -> FlowWarpLoss:
     """FWL of the events `xy [N, 2]` warped to `warped_xy [N, 2]` on an `(H, W)` image."""
     return ReferenceImage(xy, size, sigma).fwl(warped_xy)

@@ -38,8 +38,12 @@ def image_of_warped_events(xy: Tensor, size: tuple[int, int], weights: Tensor | 
         x0, y0 = x0.long(), y0.long()
         base = (torch.arange(nb, device=xy.device) * (h * w)).unsqueeze(-1)
         wt = torch.ones_like(x) if weights is None else weights.to(xy.dtype).reshape(nb, -1).expand_as(x)
-        for dx, dy, k in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy),
-                          (1, 1, fx * fy)):
+        for dx, dy, k in (
+            (0, 0, (1 - fx) * (1 - fy)),
+            (1, 0, fx * (1 - fy)),
+            (0, 1, (1 - fx) * fy),
+            (1, 1, fx * fy),
+        ):
             xi, yi = x0 + dx, y0 + dy
             ok = (xi >= 0) & (xi < w) & (yi >= 0) & (yi < h)
             img = img.index_add(0, (base + yi * w + xi)[ok], (k * wt)[ok])

@@ -38,8 +38,9 @@ def total_variation(control_points: Tensor) -> Tensor:
     return torch.sqrt(dx * dx + TV_EPS**2).mean() + torch.sqrt(dy * dy + TV_EPS**2).mean()
 
 
-def focus_ratio(xy: Tensor, tau: Tensor, output: EmotiveOutput, b: int,
-                taus_ref: Sequence[float] = REFERENCE_TAUS) -> Tensor:
+def focus_ratio(
+    xy: Tensor, tau: Tensor, output: EmotiveOutput, b: int, taus_ref: Sequence[float] = REFERENCE_TAUS
+) -> Tensor:
     """`mean var(blur IWE_0) / var(blur IWE_ref)` over the references and the two warps (trajectory,
     linear by `T(1)`) of one batch item's events `xy [N, 2]` (px at the output's resolution) at window
     times `tau [N]`."""
@@ -57,14 +58,19 @@ def focus_ratio(xy: Tensor, tau: Tensor, output: EmotiveOutput, b: int,
     return torch.stack(terms).mean()
 
 
-def cmax_loss(output: EmotiveOutput, events: Sequence[tuple[Tensor, Tensor]],
-              taus_ref: Sequence[float] = REFERENCE_TAUS, tv_weight: float = TV_WEIGHT
-              ) -> tuple[Tensor, dict[str, float]]:
+def cmax_loss(
+    output: EmotiveOutput,
+    events: Sequence[tuple[Tensor, Tensor]],
+    taus_ref: Sequence[float] = REFERENCE_TAUS,
+    tv_weight: float = TV_WEIGHT,
+) -> tuple[Tensor, dict[str, float]]:
     """Total self-supervised loss (scalar) and its parts for a batch: `events[b] = (xy [N, 2], tau [N])`
     of batch item `b`, coordinates in px of the output's resolution, tau in [0, 1]."""
     if len(events) != output.control_points.shape[0]:
         raise ValueError(f"{len(events)} event sets for a batch of {output.control_points.shape[0]}")
-    focus = torch.stack([focus_ratio(xy, tau, output, b, taus_ref) for b, (xy, tau) in enumerate(events)]).mean()
+    focus = torch.stack(
+        [focus_ratio(xy, tau, output, b, taus_ref) for b, (xy, tau) in enumerate(events)]
+    ).mean()
     tv = total_variation(output.control_points)
     total = focus + float(tv_weight) * tv
     return total, {"cmax_focus": float(focus.detach()), "cmax_tv": float(tv.detach())}

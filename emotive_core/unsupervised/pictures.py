@@ -11,12 +11,17 @@ from matplotlib.figure import Figure
 from emotive_core.viz import save_figure
 
 #: panel titles of the IWE picture, in order (keys of `WindowScore.images`)
-IWE_PANELS = (("zero", "unwarped"), ("model_trajectory", "model (trajectory)"),
-              ("model_linear", "model (flow at tau = 1)"), ("global_translation", "global translation"))
+IWE_PANELS = (
+    ("zero", "unwarped"),
+    ("model_trajectory", "model (trajectory)"),
+    ("model_linear", "model (flow at tau = 1)"),
+    ("global_translation", "global translation"),
+)
 
 
-def save_iwe_panel(path: str | os.PathLike[str], images: Mapping[str, np.ndarray],
-                   fwl: Mapping[str, float], title: str) -> None:
+def save_iwe_panel(
+    path: str | os.PathLike[str], images: Mapping[str, np.ndarray], fwl: Mapping[str, float], title: str
+) -> None:
     """Images of warped events (event counts per pixel, grey = 0, darker = more events, one scale
     for all panels: the 99.5th percentile of the unwarped image) with each warp's blurred FWL."""
     panels = [(k, t) for k, t in IWE_PANELS if k in images]
@@ -33,8 +38,9 @@ def save_iwe_panel(path: str | os.PathLike[str], images: Mapping[str, np.ndarray
     save_figure(fig, path, dpi=80)
 
 
-def save_fwl_over_time(path: str | os.PathLike[str], t_s: Sequence[float],
-                       series: Mapping[str, Sequence[float]], title: str) -> None:
+def save_fwl_over_time(
+    path: str | os.PathLike[str], t_s: Sequence[float], series: Mapping[str, Sequence[float]], title: str
+) -> None:
     """Blurred FWL per window against the window start (s), one line per warp; 1 = zero flow."""
     fig = Figure(figsize=(6.0, 3.0))
     ax = fig.add_subplot(1, 1, 1)

@@ -17,7 +17,12 @@ import torch
 from emotive_core.model.inference import Emotive, Motion3D
 from emotive_core.unsupervised.baseline import global_translation, translation_flow
 from emotive_core.unsupervised.fwl import FlowWarpLoss, ReferenceImage
-from emotive_core.unsupervised.warp import event_coordinates, event_trajectories, warp_by_flow, warp_by_trajectory
+from emotive_core.unsupervised.warp import (
+    event_coordinates,
+    event_trajectories,
+    warp_by_flow,
+    warp_by_trajectory,
+)
 from emotive_core.unsupervised.windows import WINDOW_US, window_events
 
 #: scored warps, in report order
@@ -58,16 +63,30 @@ class WindowScore:
 
 def model_warps(motion: Motion3D, xy: torch.Tensor, tau: torch.Tensor) -> dict[str, torch.Tensor]:
     """Events warped to the window start by the model's flow at tau = 1 and by its trajectory."""
-    traj = event_trajectories(torch.from_numpy(motion.control_points), torch.from_numpy(motion.weights),
-                              torch.from_numpy(motion.knots), motion.degree, xy)
+    traj = event_trajectories(
+        torch.from_numpy(motion.control_points),
+        torch.from_numpy(motion.weights),
+        torch.from_numpy(motion.knots),
+        motion.degree,
+        xy,
+    )
     with torch.inference_mode():
-        return {"model_linear": warp_by_flow(xy, tau, torch.from_numpy(motion.flow)),
-                "model_trajectory": warp_by_trajectory(xy, tau, traj, 0.0)}
+        return {
+            "model_linear": warp_by_flow(xy, tau, torch.from_numpy(motion.flow)),
+            "model_trajectory": warp_by_trajectory(xy, tau, traj, 0.0),
+        }
 
 
-def score_window(model: Emotive | None, events: np.ndarray, size: tuple[int, int], t0: int,
-                 window_us: int = WINDOW_US, input_scale: float | None = None, baseline: bool = True,
-                 keep_images: bool = False) -> WindowScore:
+def score_window(
+    model: Emotive | None,
+    events: np.ndarray,
+    size: tuple[int, int],
+    t0: int,
+    window_us: int = WINDOW_US,
+    input_scale: float | None = None,
+    baseline: bool = True,
+    keep_images: bool = False,
+) -> WindowScore:
     """Scores of the window `[t0, t0 + window_us)` of sorted `events` on an `(H, W)` sensor."""
     prev, curr = window_events(events, t0, window_us)
     xy, tau = event_coordinates(curr, t0, window_us)
@@ -97,7 +116,9 @@ def score_window(model: Emotive | None, events: np.ndarray, size: tuple[int, int
 def summarise(windows: Sequence[WindowScore]) -> dict[str, float]:
     """Per-recording medians over windows: `<method>_plain`, `<method>_blurred` (NaN-free windows)."""
     rows = [w.row() for w in windows]
-    keys = sorted({k for r in rows for k in r if k.endswith(("_plain", "_blurred")) or k == "median_abs_log_mid"})
+    keys = sorted(
+        {k for r in rows for k in r if k.endswith(("_plain", "_blurred")) or k == "median_abs_log_mid"}
+    )
     out: dict[str, float] = {"windows": float(len(rows))}
     for k in keys:
         vals = [r[k] for r in rows if k in r and r[k] is not None and math.isfinite(r[k])]

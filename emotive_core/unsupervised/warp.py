@@ -19,8 +19,13 @@ class WarpError(EmotiveError):
     """Events and a motion field that do not fit (shapes, window, times)."""
 
 
-def event_coordinates(events: np.ndarray, t_start_us: int, window_us: int, scale: float = 1.0,
-                      dtype: torch.dtype = torch.float32) -> tuple[Tensor, Tensor]:
+def event_coordinates(
+    events: np.ndarray,
+    t_start_us: int,
+    window_us: int,
+    scale: float = 1.0,
+    dtype: torch.dtype = torch.float32,
+) -> tuple[Tensor, Tensor]:
     """`(xy [N, 2] px times scale, tau [N] in [0, 1])` of `EVENT_DTYPE` events in `[t0, t0 + dt)`."""
     if int(window_us) <= 0:
         raise WarpError(f"window_us={window_us}; expected > 0 us")
@@ -47,8 +52,9 @@ def warp_by_flow(xy: Tensor, tau: Tensor, flow: Tensor, tau_ref: float = 0.0) ->
     return xy + (float(tau_ref) - tau).unsqueeze(-1) * v
 
 
-def event_trajectories(control_points: Tensor, weights: Tensor, knots: Tensor, degree: int,
-                       xy: Tensor) -> Trajectory:
+def event_trajectories(
+    control_points: Tensor, weights: Tensor, knots: Tensor, degree: int, xy: Tensor
+) -> Trajectory:
     """The NURBS of each event's pixel, leading dim `[N]`, from per-pixel fields
     control_points `[N_c, 2, H, W]` px, weights `[N_c, H, W]`, knots `[m, H, W]` (gradients kept)."""
     if control_points.dim() != 4 or control_points.shape[1] != 2:
@@ -59,8 +65,13 @@ def event_trajectories(control_points: Tensor, weights: Tensor, knots: Tensor, d
     return Trajectory(ctrl, weights[:, row, col].T.contiguous(), knots[:, row, col].T.contiguous(), degree)
 
 
-def warp_by_trajectory(xy: Tensor, tau: Tensor, traj: Tensor | Trajectory, tau_ref: float = 0.0,
-                       traj_at_ref: Tensor | None = None) -> Tensor:
+def warp_by_trajectory(
+    xy: Tensor,
+    tau: Tensor,
+    traj: Tensor | Trajectory,
+    tau_ref: float = 0.0,
+    traj_at_ref: Tensor | None = None,
+) -> Tensor:
     """`xy [N, 2]` moved to `tau_ref` along `traj` (leading dim `[N]`, from `event_trajectories`):
     `x_e + T(tau_ref) - T(tau_e)`. `traj_at_ref [N, 2]` reuses a precomputed `T(tau_ref)`."""
     assert isinstance(traj, Trajectory)

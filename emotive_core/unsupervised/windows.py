@@ -20,8 +20,9 @@ class RecordingError(EmotiveError):
     """A recording that cannot be read or is too short for one window."""
 
 
-def load_events(path: str | os.PathLike[str], sensor_size: tuple[int, int] | None = None
-                ) -> tuple[np.ndarray, tuple[int, int]]:
+def load_events(
+    path: str | os.PathLike[str], sensor_size: tuple[int, int] | None = None
+) -> tuple[np.ndarray, tuple[int, int]]:
     """`(events EVENT_DTYPE sorted by t, (H, W))` of a recording file or an exported `.npz`
     (x, y, t, p, sensor_size as `emotive-bag export-events` writes)."""
     p = Path(path)
@@ -70,4 +71,7 @@ def held_back_split(events: np.ndarray, fraction: float = HELD_BACK_FRACTION) ->
 def window_events(events: np.ndarray, t0: int, window_us: int = WINDOW_US) -> tuple[np.ndarray, np.ndarray]:
     """`(previous window [t0 - dt, t0), current window [t0, t0 + dt))` of sorted events."""
     dt = int(window_us)
-    return (slice_time(events, t0 - dt, t0, assume_sorted=True), slice_time(events, t0, t0 + dt, assume_sorted=True))
+    return (
+        slice_time(events, t0 - dt, t0, assume_sorted=True),
+        slice_time(events, t0, t0 + dt, assume_sorted=True),
+    )
