@@ -54,6 +54,7 @@ setup(
             "emotive-generate = emotive_core.data.generate:main",
             "emotive-train = emotive_core.train:main",
             "emotive-eval = emotive_core.evaluate:main",
+            "emotive-adapt = emotive_core.unsupervised.adapt:main",
         ],
     },
 )

@@ -538,13 +538,16 @@ class TrainResult:
 def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any = None, val_set: Any = None,
           data_root: str | os.PathLike[str] | None = None, resume: bool = False,
           max_minutes: float | None = None, steps: int | None = None, stop_at: int | None = None,
-          device: str | None = None, progress: bool = True) -> TrainResult:
+          device: str | None = None, progress: bool = True, unlabelled: Sequence[str] | None = None,
+          unlabelled_weight: float = 1.0) -> TrainResult:
     """Train `cfg` into `out_dir`. Data: `train_set` / `val_set` (indexable datasets of `Sample`) or
     `data_root` (CarlaEvent3D layout, splits `cfg.data.train_split` / `val_split`).
 
     `steps` overrides `cfg.optim.steps` (the OneCycle length); `stop_at` stops at that global step
     (checkpoint saved) so that a `resume=True` call continues exactly; `max_minutes` is a wall-clock
-    budget for this call (stop cleanly, save). Returns a `TrainResult`.
+    budget for this call (stop cleanly, save). `unlabelled`: recordings whose self-supervised
+    contrast-maximisation loss (one random 100 ms window per step, emotive_core/unsupervised) is added
+    with `unlabelled_weight`. Returns a `TrainResult`.
     """
     t_begin = time.monotonic()
     if steps is not None:
@@ -594,6 +597,11 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
                          f"{env.world_size} processes")
     val_ds = SampleDataset(val_set, cfg.model) if val_set is not None else None
     val_idx = _val_subset(val_set, cfg.data.val_samples) if val_set is not None else []
+    unl = None
+    if unlabelled:
+        from emotive_core.unsupervised.training import WindowSampler, open_recording, self_supervised_loss
+
+        unl = WindowSampler([open_recording(p, hold_back=False) for p in unlabelled], seed + env.rank)
 
     # ---- model, optimiser (same seed on every rank; DDP also broadcasts rank 0's parameters)
     from emotive_core.model.emotive import EmotiveNet
@@ -676,6 +684,11 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
                     train_size = (int(targets["flow"].shape[-2]), int(targets["flow"].shape[-1]))
                 outputs = model(inputs, iters=cfg.run.iters)
                 loss, parts = compute_loss(outputs, targets, cfg.loss)
+                if unl is not None:
+                    u_batch, u_events = unl.sample(_unwrap(model).cfg, env.device)
+                    u_loss, u_parts = self_supervised_loss(model, u_batch, u_events)
+                    loss = loss + float(unlabelled_weight) * u_loss
+                    parts = {**parts, **u_parts}
                 if not torch.isfinite(loss):
                     raise TrainError(f"step {step + 1}: the loss is {float(loss)}; parts {parts}")
                 opt.zero_grad(set_to_none=True)
@@ -750,6 +763,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (overrides run.threads)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config value (YAML), e.g. --set model.variant=uniform (repeatable)")
+    p.add_argument("--unlabelled", nargs="+", default=None, metavar="REC",
+                   help="recordings without labels: add their self-supervised contrast-maximisation loss")
+    p.add_argument("--unlabelled-weight", type=float, default=1.0,
+                   help="weight of that loss beside the supervised one (default 1)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     return p
 
@@ -765,7 +782,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             run = dataclasses.replace(run, threads=args.threads)
         cfg = dataclasses.replace(cfg, run=run)
         res = train(cfg, args.out, data_root=args.data, resume=args.resume, max_minutes=args.max_minutes,
-                    steps=args.steps, stop_at=args.stop_at, device=args.device, progress=not args.no_progress)
+                    steps=args.steps, stop_at=args.stop_at, device=args.device, progress=not args.no_progress,
+                    unlabelled=args.unlabelled, unlabelled_weight=args.unlabelled_weight)
     except EmotiveError as exc:
         print(f"emotive-train: error: {exc}", file=sys.stderr)
         return 2

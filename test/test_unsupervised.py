@@ -173,7 +173,8 @@ def test_adapt_writes_a_checkpoint_that_loads_like_any_other(tmp_path) -> None:
 
 
 def test_adapt_refuses_a_recording_too_short(tmp_path) -> None:
-    from emotive_core.unsupervised.adapt import AdaptError, open_recording
+    from emotive_core.unsupervised.training import UnlabelledDataError as AdaptError
+    from emotive_core.unsupervised.training import open_recording
 
     rec = tmp_path / "short.npz"
     _write_recording(rec, seconds=0.25)
@@ -213,3 +214,46 @@ def test_eval_unlabelled_writes_the_report_and_pictures(tmp_path) -> None:
         "rec_fwl.png",
     }
     assert "global translation" in (out / "unlabelled.md").read_text()
+
+
+def test_train_mixes_the_unlabelled_loss_into_the_supervised_one(tmp_path) -> None:
+    from emotive_core.data.synthetic import SceneConfig, generate_sequence
+    from emotive_core.train import TrainConfig, train
+
+    torch.set_num_threads(1)
+    sc = SceneConfig(height=48, width=64, render_hz=500.0, texture_size=64)
+    seq = generate_sequence(sc, "day", 2, seed=0, name="s0")
+    samples = [seq.sample(i) for i in range(2)]
+    rec = tmp_path / "rec.npz"
+    _write_recording(rec, seconds=0.5)
+    tiny = {
+        "variant": "emotive",
+        "kymo_bins": 24,
+        "encoder_dims": [8, 12, 16],
+        "feature_dim": 16,
+        "hidden_dim": 16,
+        "context_dim": 16,
+        "temporal_encoder_dims": [8, 8, 8],
+        "temporal_dim": 16,
+        "corr_dims": [16, 16],
+        "temporal_corr_dims": [16, 8],
+        "ctrl_dims": [16, 8],
+        "head_dim": 16,
+        "iters": 2,
+        "corr_radius": 2,
+    }
+    cfg = TrainConfig.from_dict(
+        {
+            "model": tiny,
+            "optim": {"steps": 2, "lr": 1e-3},
+            "data": {"batch_size": 1, "val_samples": 0},
+            "run": {"seed": 0, "log_every": 1},
+        }
+    )
+    res = train(cfg, tmp_path / "run", train_set=samples, progress=False, unlabelled=[str(rec)])
+    assert res.step == 2
+    import csv
+
+    rows = list(csv.DictReader(open(tmp_path / "run" / "train_log.csv")))
+    focus = [float(r["loss_cmax_focus"]) for r in rows]
+    assert len(focus) == 2 and all(0.0 < f < 2.0 for f in focus)

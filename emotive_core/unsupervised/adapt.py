@@ -18,8 +18,6 @@ import os
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,20 +25,10 @@ import torch
 
 from emotive_core.errors import EmotiveError
 from emotive_core.io_utils import atomic_write
-from emotive_core.model.inference import Emotive, _scale_events, load_checkpoint, save_checkpoint
-from emotive_core.model.inputs import collate, prepare_inputs
-from emotive_core.model.losses import GAMMA
-from emotive_core.unsupervised.loss import REFERENCE_TAUS, TV_WEIGHT, cmax_loss
-from emotive_core.unsupervised.score import WindowScore, auto_input_scale, score_window
-from emotive_core.unsupervised.warp import event_coordinates
-from emotive_core.unsupervised.windows import (
-    HELD_BACK_FRACTION,
-    WINDOW_US,
-    held_back_split,
-    load_events,
-    window_events,
-    window_starts,
-)
+from emotive_core.model.inference import Emotive, load_checkpoint, save_checkpoint
+from emotive_core.unsupervised.score import WindowScore, score_window
+from emotive_core.unsupervised.training import Recording, WindowSampler, open_recording, self_supervised_loss
+from emotive_core.unsupervised.windows import HELD_BACK_FRACTION, WINDOW_US
 
 #: adaptation defaults (chosen on evbench seq 1 and atis_car, then kept for every recording)
 LEARNING_RATE = 1e-4
@@ -49,67 +37,7 @@ CLIP_GRAD_NORM = 1.0
 
 
 class AdaptError(EmotiveError):
-    """Bad adaptation arguments: no recordings, a recording too short to train on and hold back."""
-
-
-@dataclass
-class Recording:
-    """A loaded recording with its training range and held-back window starts (us)."""
-
-    name: str
-    events: np.ndarray
-    size: tuple[int, int]
-    scale: float
-    train_t0: tuple[int, int]
-    held_back: list[int]
-
-
-def open_recording(
-    path: str | os.PathLike[str], sensor_size: tuple[int, int] | None = None, window_us: int = WINDOW_US
-) -> Recording:
-    """Load `path` and split it: training window starts in `[t_first + dt, t_split - dt]`, held-back
-    window starts from `t_split` on."""
-    events, size = load_events(path, sensor_size)
-    t_split = held_back_split(events)
-    lo, hi = int(events["t"][0]) + window_us, t_split - window_us
-    held = window_starts(t_split, int(events["t"][-1]), window_us)
-    if hi < lo or not held:
-        raise AdaptError(
-            f"{path}: {(int(events['t'][-1]) - int(events['t'][0])) / 1e6:.2f} s is too short to "
-            f"train on {1 - HELD_BACK_FRACTION:.0%} and hold back {HELD_BACK_FRACTION:.0%} "
-            f"in {window_us / 1e3:g} ms windows"
-        )
-    return Recording(Path(path).stem, events, size, auto_input_scale(size), (lo, hi), held)
-
-
-def window_batch(
-    net: torch.nn.Module, rec: Recording, t0: int, window_us: int = WINDOW_US
-) -> tuple[dict[str, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]:
-    """Model inputs of one window at the recording's input scale, and its events for the loss:
-    `xy` in px of the input grid (pixel centres: `(x + 0.5) s - 0.5`), `tau` in [0, 1]."""
-    prev, curr = window_events(rec.events, t0, window_us)
-    small = (max(1, math.ceil(rec.size[0] * rec.scale)), max(1, math.ceil(rec.size[1] * rec.scale)))
-    if rec.scale != 1.0:
-        prev_s, curr_s, small = _scale_events(prev, curr, rec.size, rec.scale)
-    else:
-        prev_s, curr_s = prev, curr
-    batch = collate([prepare_inputs(prev_s, curr_s, small, t0, window_us, net.cfg)])
-    xy, tau = event_coordinates(curr, t0, window_us)
-    return batch, ((xy + 0.5) * rec.scale - 0.5, tau)
-
-
-def adapt_step_loss(
-    net: torch.nn.Module, batch: dict[str, torch.Tensor], events: tuple[torch.Tensor, torch.Tensor]
-) -> tuple[torch.Tensor, dict[str, float]]:
-    """`cmax_loss` over every refinement, iteration k of N weighted `GAMMA^(N-k)` (as the supervised loss)."""
-    outputs = net(batch)
-    n = len(outputs)
-    total = torch.zeros(())
-    parts: dict[str, float] = {}
-    for k, out in enumerate(outputs, start=1):
-        loss, parts = cmax_loss(out, [events], REFERENCE_TAUS, TV_WEIGHT)
-        total = total + GAMMA ** (n - k) * loss
-    return total, parts
+    """Bad adaptation arguments: no recordings, a bad sensor size."""
 
 
 def score_held_back(model: Emotive | None, rec: Recording, baseline: bool) -> list[WindowScore]:
@@ -157,7 +85,7 @@ def adapt(
     net, ckpt = load_checkpoint(checkpoint)
     before_model = Emotive(net)
     baseline_scores = {r.name: score_held_back(before_model, r, baseline=True) for r in recs}
-    rng = np.random.default_rng(seed)
+    sampler = WindowSampler(recs, seed)
     torch.manual_seed(seed)
     net.train()
     opt = torch.optim.Adam(net.parameters(), lr=lr)
@@ -170,13 +98,11 @@ def adapt(
         bar = tqdm(total=steps, desc="emotive-adapt", unit="step", dynamic_ncols=True)
     step, losses = 0, []
     while (steps is None or step < steps) and (budget_s is None or time.monotonic() - t_begin < budget_s):
-        rec = recs[step % len(recs)]
-        t0 = int(rng.integers(rec.train_t0[0], rec.train_t0[1] + 1))
-        batch, events = window_batch(net, rec, t0)
+        batch, events = sampler.sample(net.cfg)
         if events[0].shape[0] < 2:
             step += 1
             continue
-        loss, parts = adapt_step_loss(net, batch, events)
+        loss, parts = self_supervised_loss(net, batch, events)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), CLIP_GRAD_NORM)
