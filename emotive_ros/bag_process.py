@@ -631,6 +631,12 @@ def add_process(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--match-tolerance-ms", type=float, default=10.0, help="GT matching tolerance on stamps")
     p.add_argument("--force", action="store_true", help="overwrite the output bag and report")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--unlabelled-summary",
+        action="store_true",
+        help="also score the motion without labels as `emotive-eval --unlabelled` does "
+        "(report in OUT.unlabelled/)",
+    )
     p.set_defaults(func=run_process)
 
 
@@ -689,4 +695,26 @@ def run_process(args: argparse.Namespace) -> int:
             f"log-mid {m.get('log_mid')}"
         )
         print(f"report     {s.report_json}, {s.report_md}")
+    if args.unlabelled_summary:
+        _unlabelled_summary(args)
     return 0
+
+
+def _unlabelled_summary(args: argparse.Namespace) -> None:
+    """Flow-warp loss of the model, zero flow and the global-translation baseline on the bag's events."""
+    import tempfile
+
+    from emotive_core.model.inference import Emotive, default_checkpoint
+    from emotive_core.unsupervised.report import evaluate_unlabelled, summary_lines
+    from emotive_ros.bag_tool import export_events
+
+    ckpt = args.checkpoint or default_checkpoint()
+    with tempfile.TemporaryDirectory() as tmp:
+        npz = Path(tmp) / f"{Path(args.inp).name}.npz"
+        export_events(Path(args.inp), npz, topic=args.topic, progress=False)
+        out = Path(f"{args.out}.unlabelled")
+        model = Emotive.from_checkpoint(ckpt)
+        report = evaluate_unlabelled(model, Path(ckpt).stem, [npz], out, progress=False)
+    for line in summary_lines(report):
+        print(f"unlabelled {line}")
+    print(f"unlabelled report in {out}/unlabelled.md")

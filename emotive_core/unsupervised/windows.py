@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from emotive_core.errors import EmotiveError
-from emotive_core.events import EVENT_DTYPE, slice_time, sort_events, validate_events
+from emotive_core.events import slice_time, sort_events, validate_events
 
 #: window length of the label-free scores and of adaptation, us (the model's training window)
 WINDOW_US = 100_000
@@ -23,32 +23,12 @@ class RecordingError(EmotiveError):
 def load_events(
     path: str | os.PathLike[str], sensor_size: tuple[int, int] | None = None
 ) -> tuple[np.ndarray, tuple[int, int]]:
-    """`(events EVENT_DTYPE sorted by t, (H, W))` of a recording file or an exported `.npz`
-    (x, y, t, p, sensor_size as `emotive-bag export-events` writes)."""
-    p = Path(path)
-    if not p.exists():
-        raise RecordingError(f"recording {p} does not exist")
-    try:
-        from emotive_core.recordings import read_events  # the recording readers, where installed
-    except ImportError:
-        read_events = None
-    if read_events is not None:
-        events, size = read_events(p, sensor_size=sensor_size)
-    else:
-        if p.suffix != ".npz":
-            raise RecordingError(f"{p}: only .npz event files can be read by this build")
-        with np.load(p) as z:
-            missing = [k for k in ("x", "y", "t", "p") if k not in z]
-            if missing:
-                raise RecordingError(f"{p}: misses the arrays {missing} (want x, y, t, p)")
-            events = np.empty(z["t"].shape[0], EVENT_DTYPE)
-            for k in ("x", "y", "t", "p"):
-                events[k] = z[k]
-            if sensor_size is None and "sensor_size" not in z:
-                raise RecordingError(f"{p}: no sensor_size array; pass the sensor size")
-            size = tuple(int(v) for v in (sensor_size or z["sensor_size"]))
+    """`(events EVENT_DTYPE sorted by t, (H, W))` of a recording in any format `emotive_core.recordings`
+    reads (exported `.npz` / `.h5` included); `sensor_size` for files without one."""
+    from emotive_core.recordings import read_events
+
+    events, size = read_events(Path(path), sensor_size=sensor_size)
     size = (int(size[0]), int(size[1]))
-    events = np.asarray(events)
     if events.size and not bool((events["t"][1:] >= events["t"][:-1]).all()):
         events = sort_events(events)
     validate_events(events, size, require_sorted=True)
