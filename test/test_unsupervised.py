@@ -257,3 +257,20 @@ def test_train_mixes_the_unlabelled_loss_into_the_supervised_one(tmp_path) -> No
     rows = list(csv.DictReader(open(tmp_path / "run" / "train_log.csv")))
     focus = [float(r["loss_cmax_focus"]) for r in rows]
     assert len(focus) == 2 and all(0.0 < f < 2.0 for f in focus)
+
+
+REAL = __import__("pathlib").Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real"
+
+
+@pytest.mark.skipif(not (REAL / "evbench" / "seq_0001_e.mat").is_file(), reason="real recordings absent")
+def test_the_baseline_sharpens_a_real_panning_camera() -> None:
+    """evbench seq 1: a camera on a pan-tilt unit; one global translation explains much of each window."""
+    from emotive_core.unsupervised.score import score_window
+    from emotive_core.unsupervised.windows import load_events, window_starts
+
+    events, size = load_events(REAL / "evbench" / "seq_0001_e.mat", (180, 240))
+    starts = window_starts(int(events["t"][0]) + 100_000, int(events["t"][-1]))
+    for t0 in starts[2:4]:
+        s = score_window(None, events, size, t0)
+        assert s.fwl["zero"].blurred == 1.0
+        assert s.fwl["global_translation"].blurred > 1.02, s.row()
