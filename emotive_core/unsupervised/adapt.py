@@ -130,6 +130,7 @@ def adapt(
         rows = _merge(baseline_scores[r.name], score_held_back(after_model, r, baseline=False))
         keys = [k for k in rows[0] if k.endswith(("_plain", "_blurred", "_log_mid"))]
         report["recordings"][r.name] = {
+            "path": r.path,
             "size": list(r.size),
             "input_scale": r.scale,
             "held_back_windows": len(rows),

@@ -41,6 +41,7 @@ class Recording:
     """A loaded recording with its training window-start range and held-back window starts (us)."""
 
     name: str
+    path: str
     events: np.ndarray
     size: tuple[int, int]
     scale: float
@@ -69,7 +70,7 @@ def open_recording(
             + (f"{1 - HELD_BACK_FRACTION:.0%} and hold back {HELD_BACK_FRACTION:.0%} " if hold_back else "")
             + f"in {window_us / 1e3:g} ms windows (plus the one before)"
         )
-    return Recording(Path(path).stem, events, size, auto_input_scale(size), (lo, hi), held)
+    return Recording(Path(path).stem, str(path), events, size, auto_input_scale(size), (lo, hi), held)
 
 
 def window_batch(
