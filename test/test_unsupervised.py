@@ -274,3 +274,63 @@ def test_the_baseline_sharpens_a_real_panning_camera() -> None:
         s = score_window(None, events, size, t0)
         assert s.fwl["zero"].blurred == 1.0
         assert s.fwl["global_translation"].blurred > 1.02, s.row()
+
+
+def test_bag_process_prints_the_same_unlabelled_summary_as_eval(tmp_path, capsys) -> None:
+    from tiny_model import TINY
+
+    from emotive_core.data.carla import write_sequence, write_splits
+    from emotive_core.data.synthetic import SceneConfig, generate_sequence
+    from emotive_core.evaluate import main as eval_main
+    from emotive_core.model.inference import Emotive
+    from emotive_ros.bag_convert import convert_carla
+    from emotive_ros.bag_tool import main as bag_main
+
+    torch.set_num_threads(1)
+    seq = generate_sequence(SceneConfig(height=32, width=48), "day", 4, np.random.SeedSequence([5, 0]), "s0")
+    write_sequence(tmp_path / "carla", seq)
+    write_splits(tmp_path / "carla", {"train": [], "val": [], "test": ["s0"]}, {})
+    bag = tmp_path / "bag"
+    convert_carla(tmp_path / "carla" / "s0", bag, progress=False)
+    ckpt = tmp_path / "tiny.pt"
+    Emotive.from_config({"variant": "emotive", **TINY}, seed=0).save_checkpoint(ckpt)
+    assert (
+        bag_main(
+            [
+                "process",
+                str(bag),
+                str(tmp_path / "out"),
+                "--checkpoint",
+                str(ckpt),
+                "--outputs",
+                "flow",
+                "--unlabelled-summary",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    printed = [
+        ln.removeprefix("unlabelled ")
+        for ln in capsys.readouterr().out.splitlines()
+        if ln.startswith("unlabelled ") and "report in" not in ln
+    ]
+    assert len(printed) == 1 and "zero flow 1.000" in printed[0]
+    assert bag_main(["export-events", str(bag), str(tmp_path / "bag.npz"), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert (
+        eval_main(
+            [
+                "--unlabelled",
+                str(tmp_path / "bag.npz"),
+                "--checkpoint",
+                str(ckpt),
+                "--out",
+                str(tmp_path / "eval"),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    from_eval = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("bag:")]
+    assert from_eval == printed
