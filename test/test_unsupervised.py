@@ -106,13 +106,17 @@ def test_cmax_loss_gradient_points_towards_the_true_motion() -> None:
     grads = {}
     for c0 in (0.5, 1.5):
         c = torch.tensor(c0, requires_grad=True)
-        loss, parts = cmax_loss(_linear_output(V, c), [(xy, tau)], tv_weight=0.0)
+        loss, parts = cmax_loss(_linear_output(V, c), [(xy, tau)], tv_weight=0.0, bend_weight=0.0)
         loss.backward()
         grads[c0] = float(c.grad)
     assert grads[0.5] < 0.0 < grads[1.5], grads  # descent moves c towards 1 from both sides
     with torch.no_grad():
-        at_true = cmax_loss(_linear_output(V, torch.tensor(1.0)), [(xy, tau)], tv_weight=0.0)[0]
-        at_zero = cmax_loss(_linear_output(V, torch.tensor(0.0)), [(xy, tau)], tv_weight=0.0)[0]
+        at_true = cmax_loss(
+            _linear_output(V, torch.tensor(1.0)), [(xy, tau)], tv_weight=0.0, bend_weight=0.0
+        )[0]
+        at_zero = cmax_loss(
+            _linear_output(V, torch.tensor(0.0)), [(xy, tau)], tv_weight=0.0, bend_weight=0.0
+        )[0]
     assert float(at_zero) == pytest.approx(1.0) and float(at_true) < 0.5
 
 
@@ -334,3 +338,14 @@ def test_bag_process_prints_the_same_unlabelled_summary_as_eval(tmp_path, capsys
     )
     from_eval = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("bag:")]
     assert from_eval == printed
+
+
+def test_the_bend_prior_is_zero_on_a_straight_path_and_grows_with_the_bend() -> None:
+    from emotive_core.unsupervised.loss import trajectory_bend
+
+    straight = float(trajectory_bend(_linear_output(V, torch.tensor(1.0))))
+    out = _linear_output(V, torch.tensor(1.0))
+    bent = out.control_points.clone()
+    bent[:, 1:-1] = bent[:, -1:]  # jump to the end point at once: T(tau) is about T(1) for tau > 0
+    out.control_points = bent
+    assert straight < 1e-2 and float(trajectory_bend(out)) > 0.3 * float(V.norm())

@@ -31,7 +31,7 @@ from emotive_core.unsupervised.training import Recording, WindowSampler, open_re
 from emotive_core.unsupervised.windows import HELD_BACK_FRACTION, WINDOW_US
 
 #: adaptation defaults (chosen on evbench seq 1 and atis_car, then kept for every recording)
-LEARNING_RATE = 1e-4
+LEARNING_RATE = 5e-4
 MINUTES = 3.0
 CLIP_GRAD_NORM = 1.0
 

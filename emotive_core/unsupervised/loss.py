@@ -5,7 +5,8 @@ Each event is warped along its pixel's trajectory `T` to several reference times
 MotionPriorCMax: non-linear per-pixel trajectories) and the blurred image of warped events is made
 sharp at every reference: `L = mean_ref var(IWE_0) / var(IWE_ref)` (the inverse flow-warp loss:
 1 for zero motion, smaller when the warp explains the events), plus a total-variation (Charbonnier)
-regulariser on the control points. The same focus term is also taken for the linear warp by the flow
+regulariser on the control points and a motion prior on the trajectory's bend away from the straight
+path `tau T(1)`. The same focus term is also taken for the linear warp by the flow
 at tau = 1, `T(1)`: with a per-pixel trajectory alone the warp can bend so that every event of a
 pixel lands on one point at every reference (event collapse, seen on real recordings); a linear warp
 cannot, and it ties `T(1)` to the events. See docs/design-choices.md, "Self-supervised loss".
@@ -27,8 +28,12 @@ from emotive_core.unsupervised.warp import event_trajectories, warp_by_flow, war
 REFERENCE_TAUS = (0.0, 0.5, 1.0)
 #: weight of the total-variation term (design choice: smooth fields, a small fraction of the focus term)
 TV_WEIGHT = 0.05
-#: Charbonnier epsilon of the total variation, px
+#: Charbonnier epsilon of the total variation and the bend, px
 TV_EPS = 1e-3
+#: weight of the motion prior on the bend `|T(tau) - tau T(1)|` px at `BEND_TAUS` (design choice, against
+#: event collapse along per-pixel trajectories; MotionPriorCMax's low-order motion prior in spirit)
+BEND_WEIGHT = 0.05
+BEND_TAUS = (0.25, 0.5, 0.75)
 
 
 def total_variation(control_points: Tensor) -> Tensor:
@@ -36,6 +41,14 @@ def total_variation(control_points: Tensor) -> Tensor:
     dx = control_points[..., :, 1:] - control_points[..., :, :-1]
     dy = control_points[..., 1:, :] - control_points[..., :-1, :]
     return torch.sqrt(dx * dx + TV_EPS**2).mean() + torch.sqrt(dy * dy + TV_EPS**2).mean()
+
+
+def trajectory_bend(output: EmotiveOutput) -> Tensor:
+    """Mean Charbonnier distance (px) of `T(tau)` from the straight path `tau T(1)` at `BEND_TAUS`."""
+    taus = torch.tensor(BEND_TAUS, dtype=output.flow.dtype, device=output.flow.device)
+    at = output.trajectory().at(taus)  # [B, H, W, K, 2]
+    straight = taus[:, None] * output.flow.permute(0, 2, 3, 1).unsqueeze(-2)
+    return torch.sqrt(((at - straight) ** 2).sum(-1) + TV_EPS**2).mean()
 
 
 def focus_ratio(
@@ -63,6 +76,7 @@ def cmax_loss(
     events: Sequence[tuple[Tensor, Tensor]],
     taus_ref: Sequence[float] = REFERENCE_TAUS,
     tv_weight: float = TV_WEIGHT,
+    bend_weight: float = BEND_WEIGHT,
 ) -> tuple[Tensor, dict[str, float]]:
     """Total self-supervised loss (scalar) and its parts for a batch: `events[b] = (xy [N, 2], tau [N])`
     of batch item `b`, coordinates in px of the output's resolution, tau in [0, 1]."""
@@ -72,5 +86,11 @@ def cmax_loss(
         [focus_ratio(xy, tau, output, b, taus_ref) for b, (xy, tau) in enumerate(events)]
     ).mean()
     tv = total_variation(output.control_points)
-    total = focus + float(tv_weight) * tv
-    return total, {"cmax_focus": float(focus.detach()), "cmax_tv": float(tv.detach())}
+    bend = trajectory_bend(output)
+    total = focus + float(tv_weight) * tv + float(bend_weight) * bend
+    parts = {
+        "cmax_focus": float(focus.detach()),
+        "cmax_tv": float(tv.detach()),
+        "cmax_bend": float(bend.detach()),
+    }
+    return total, parts

@@ -29,7 +29,7 @@ from emotive_core.unsupervised.windows import WINDOW_US, window_events
 METHODS = ("model_trajectory", "model_linear", "zero", "global_translation")
 #: the network runs on events scaled so the sensor's longer side is at most this many px (design choice:
 #: the default model was trained at 96 x 128 and CPU time grows with the pixel count)
-AUTO_INPUT_SIDE_PX = 160
+AUTO_INPUT_SIDE_PX = 128
 
 
 def auto_input_scale(size: tuple[int, int]) -> float:

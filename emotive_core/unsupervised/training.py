@@ -16,7 +16,7 @@ from emotive_core.errors import EmotiveError
 from emotive_core.model.config import ModelConfig
 from emotive_core.model.inference import _scale_events
 from emotive_core.model.inputs import collate, prepare_inputs
-from emotive_core.unsupervised.loss import REFERENCE_TAUS, TV_WEIGHT, cmax_loss
+from emotive_core.unsupervised.loss import cmax_loss
 from emotive_core.unsupervised.score import auto_input_scale
 from emotive_core.unsupervised.warp import event_coordinates
 from emotive_core.unsupervised.windows import (
@@ -116,4 +116,4 @@ def self_supervised_loss(
     """`cmax_loss` of the last refinement of `net(batch)` (design choice: the loss costs more than the
     network on CPU; the GRU state still carries the gradient to every refinement)."""
     out = net(batch, all_outputs=False)[-1]
-    return cmax_loss(out, [events], REFERENCE_TAUS, TV_WEIGHT)
+    return cmax_loss(out, [events])
