@@ -50,7 +50,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     sizes = {
         k: tuple(int(x) for x in v.split("x")) for k, _, v in (s.partition("=") for s in args.sensor_size)
     }
-    rows, pics = [], []
+    rows, pics, passed = [], [], {"traj": 0, "lin": 0}
     for path in args.reports:
         rep = json.loads(path.read_text())
         ((stem, r),) = rep["recordings"].items()
@@ -62,6 +62,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         ok_lin = m["after_model_linear_blurred"] > max(
             m["before_model_linear_blurred"], m["global_translation_blurred"]
         )
+        passed["traj"] += ok
+        passed["lin"] += ok_lin
         rows.append(
             f"| {name} | {r['size'][0]}x{r['size'][1]} | {r['held_back_windows']} | {rep['steps']} | "
             f"{_f(m['before_model_trajectory_blurred'])} | **{_f(m['after_model_trajectory_blurred'])}** | "
@@ -118,6 +120,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         "median abs ln M before / after |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
+        "",
+        f"Criterion (after > before and > global translation, blurred, held-back median): trajectory warp "
+        f"{passed['traj']} of {len(rows)} recordings, linear warp {passed['lin']} of {len(rows)}.",
+        "",
+        "Commands (one run per recording REC, sequentially; `--sensor-size` for the .mat files, which hold "
+        "none; the two rosbag2 recordings exported first with `emotive-bag export-events BAG REC.npz`):",
+        "",
+        "```bash",
+        "emotive-adapt --checkpoint emotive_core/weights/default.pt --data REC [--sensor-size HxW] \\",
+        "    --out out/adapt/NAME.pt --report out/adapt/NAME.json --minutes 3 --threads 1",
+        "python scripts/unlabelled_doc.py out/adapt/*.json --out docs/unlabelled.md --img docs/img \\",
+        "    --sensor-size seq_0001_e=180x240 ...",
+        "```",
         "",
         "## Pictures",
         "",

@@ -222,8 +222,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"emotive-adapt: error: {exc}", file=sys.stderr)
         return 2
     if args.report:
+        from emotive_core.evaluate import _nan_to_none
+
         with atomic_write(args.report) as tmp:
-            tmp.write_text(json.dumps(report, indent=2, allow_nan=True))
+            tmp.write_text(json.dumps(_nan_to_none(report), indent=2))
     print(
         f"emotive-adapt: {report['steps']} steps in {report['elapsed_s']:.0f} s; held-back windows "
         f"(last {HELD_BACK_FRACTION:.0%} of each recording), median blurred flow-warp loss:"
