@@ -45,7 +45,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         metavar="NAME=HxW",
         help="sensor size of a recording without one in its file",
     )
+    p.add_argument(
+        "--name",
+        action="append",
+        default=[],
+        metavar="STEM=LABEL",
+        help="label of a recording in the table (default: its folder and file stem)",
+    )
     args = p.parse_args(argv)
+    labels = dict(s.partition("=")[::2] for s in args.name)
     torch.set_num_threads(1)
     sizes = {
         k: tuple(int(x) for x in v.split("x")) for k, _, v in (s.partition("=") for s in args.sensor_size)
@@ -54,7 +62,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for path in args.reports:
         rep = json.loads(path.read_text())
         ((stem, r),) = rep["recordings"].items()
-        name = f"{Path(r['path']).parent.name}_{stem}"
+        name = labels.get(stem, f"{Path(r['path']).parent.name}_{stem}")
         m = r["median"]
         ok = m["after_model_trajectory_blurred"] > max(
             m["before_model_trajectory_blurred"], m["global_translation_blurred"]
