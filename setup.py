@@ -11,7 +11,7 @@ setup(
     version="0.1.0",
     packages=find_packages(include=["emotive_core*", "msg_adapters*", "emotive_ros*"]),
     package_data={
-        "emotive_core": ["configs/*.yaml", "weights/*.pt", "weights/*.md"],
+        "emotive_core": ["configs/*.yaml", "weights/*.pt", "weights/*.md", "weights/*.sha256"],
         "msg_adapters": ["msg_defs/*/msg/*.msg"],
     },
     data_files=[

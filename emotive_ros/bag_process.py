@@ -619,6 +619,9 @@ def add_process(sub: argparse._SubParsersAction) -> None:
         "--publish-empty", action="store_true", help="write zero motion for windows without events"
     )
     p.add_argument("--frame-id", default="", help="output frame_id ('' = the input's)")
+    p.add_argument(
+        "--sensor-size", default="", help="WIDTHxHEIGHT, overrides the messages' (needed above 2048x2048)"
+    )
     p.add_argument("--checkpoint", default="", help="model checkpoint (default: the embedded model)")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, auto)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
@@ -641,7 +644,7 @@ def add_process(sub: argparse._SubParsersAction) -> None:
 
 
 def run_process(args: argparse.Namespace) -> int:
-    from emotive_ros.pipeline import PipelineConfig
+    from emotive_ros.pipeline import PipelineConfig, parse_sensor_size
 
     if args.threads < 0:
         raise ProcessError(f"--threads must be >= 0, got {args.threads}")
@@ -660,6 +663,7 @@ def run_process(args: argparse.Namespace) -> int:
         input_scale=args.input_scale,
         max_output_rate_hz=args.max_output_rate_hz,
         frame_id=args.frame_id,
+        sensor_size=parse_sensor_size(args.sensor_size),
     )
     opts = ProcessOptions(
         event_topic=args.topic,

@@ -52,6 +52,7 @@ from emotive_ros.pipeline import (
     Predictor,
     WindowOutput,
     load_predictor,
+    sensor_size_override,
 )
 from msg_adapters.events import SensorSizeError
 
@@ -255,6 +256,7 @@ class EmotiveNode(Node):
             model_input_size=self.model_input_size,
             max_output_rate_hz=float(self._p("max_output_rate_hz")),
             frame_id=str(self._p("frame_id")),
+            sensor_size=sensor_size_override(int(self._p("sensor_height")), int(self._p("sensor_width"))),
         )
 
     @staticmethod

@@ -129,6 +129,8 @@ PARAMETERS: tuple[Param, ...] = (
         "publish_empty", "bool", False, "windows without events: false = publish nothing, true = zero motion"
     ),
     Param("queue_size", "int", 2, "windows waiting for the model; the oldest is dropped", True, 1, 100),
+    Param("sensor_width", "int", 0, "sensor width px; 0 = from the messages (<= 2048)", True, 0, 65535),
+    Param("sensor_height", "int", 0, "sensor height px; 0 = from the messages (<= 2048)", True, 0, 65535),
     Param(
         "streaming",
         "bool",
@@ -201,6 +203,8 @@ def validate(values: dict[str, Any]) -> str:
             return f"unknown parameter {name!r}; known: {', '.join(table)}"
         if not _check_one(p, v):
             return f"parameter {name!r} = {v!r} is not allowed; allowed: {allowed(p)}"
+    if (values.get("sensor_width", 0) > 0) != (values.get("sensor_height", 0) > 0):
+        return "parameters 'sensor_width' and 'sensor_height': both 0 (from the messages) or both > 0"
     window = values.get("window_ms", 100)
     hop = values.get("hop_ms", 0)
     if hop > 10 * window:

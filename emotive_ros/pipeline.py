@@ -30,6 +30,7 @@ from emotive_ros.windows import EventWindower, Window
 from msg_adapters.pointcloud import SCENE_FLOW_DTYPE, make_scene_flow_points
 
 __all__ = [
+    "MAX_SENSOR_SIZE",
     "SCENE_FLOW_DTYPE",
     "Job",
     "LoadedModel",
@@ -39,6 +40,7 @@ __all__ = [
     "PipelineConfig",
     "PipelineError",
     "PipelineStats",
+    "SensorSizeLimitError",
     "Predictor",
     "WindowOutput",
     "load_predictor",
@@ -48,8 +50,17 @@ __all__ = [
 
 
 
+#: The largest sensor (H, W) a message may declare: evt3's 11-bit x / y address range, above every
+#: event camera sold; a larger (or smaller, cropping) size needs `PipelineConfig.sensor_size`.
+MAX_SENSOR_SIZE = (2048, 2048)
+
+
 class PipelineError(EmotiveError):
     """Bad pipeline configuration, input or predictor output."""
+
+
+class SensorSizeLimitError(PipelineError):
+    """A message declares a sensor larger than MAX_SENSOR_SIZE (and no sensor_size override is set)."""
 
 
 class MotionLike(Protocol):
@@ -355,8 +366,29 @@ class Pipeline:
             self.frame_id = frame
         return self.feed_events(events)
 
+    def _bounded(self, events: np.ndarray) -> np.ndarray:
+        """Events inside the configured sensor size; without one, the declared size must be at
+        most MAX_SENSOR_SIZE (memory grows with H x W), else SensorSizeLimitError."""
+        if self.config.sensor_size is not None:
+            H, W = self.config.sensor_size
+            inside = (events["x"] < W) & (events["y"] < H)
+            if not inside.all():
+                extra = self.stats.extra
+                extra["outside_sensor_size"] = extra.get("outside_sensor_size", 0) + int((~inside).sum())
+                events = events[inside]
+            return events
+        size = getattr(self.decoder, "sensor_size", None)
+        if size is not None and (size[0] > MAX_SENSOR_SIZE[0] or size[1] > MAX_SENSOR_SIZE[1]):
+            raise SensorSizeLimitError(
+                f"event messages declare a {size[1]}x{size[0]} (width x height) sensor, more than the "
+                f"{MAX_SENSOR_SIZE[1]}x{MAX_SENSOR_SIZE[0]} limit; set the sensor size explicitly "
+                "(node parameters sensor_width / sensor_height, emotive-bag process --sensor-size WxH)"
+            )
+        return events
+
     def feed_events(self, events: np.ndarray) -> list[Job]:
         """Window already-decoded events (`EVENT_DTYPE`); time mapping from the decoder."""
+        events = self._bounded(events)
         resets = self.windower.stats.resets
         windows = self.windower.push(events)
         self.stats.resets_seen += self.windower.stats.resets - resets
@@ -537,6 +569,26 @@ class MeanDisplacementPredictor:
 class _Motion:
     flow: np.ndarray
     motion_in_depth: np.ndarray
+
+
+def sensor_size_override(height: int, width: int) -> tuple[int, int] | None:
+    """`PipelineConfig.sensor_size` from a height and width in px (both 0: None, from the messages)."""
+    if height <= 0 and width <= 0:
+        return None
+    if height <= 0 or width <= 0:
+        raise PipelineError(f"sensor size {width}x{height}: give both width and height (> 0), or neither")
+    return int(height), int(width)
+
+
+def parse_sensor_size(text: str) -> tuple[int, int] | None:
+    """`"WxH"` (e.g. `1280x720`) -> (H, W); `""` -> None."""
+    if not text:
+        return None
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise PipelineError(f"sensor size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x720") from None
+    return sensor_size_override(h, w)
 
 
 def replace_config(config: PipelineConfig, **changes: Any) -> PipelineConfig:

@@ -7,6 +7,7 @@ Checkpoint layout (a dict of builtins and tensors, read with `torch.load(weights
 
 from __future__ import annotations
 
+import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -85,16 +86,28 @@ class Motion3D:
 
 
 # -- checkpoints ----------------------------------------------------------------------------------------
+def state_dict_sha256(state_dict: dict[str, Tensor]) -> str:
+    """SHA-256 (hex) over the sorted keys, dtypes, shapes and bytes of a state dict."""
+    h = hashlib.sha256()
+    for k in sorted(state_dict):
+        v = state_dict[k].detach().cpu().contiguous()
+        h.update(f"{k}|{v.dtype}|{tuple(v.shape)}|".encode())
+        h.update(v.reshape(-1).view(torch.uint8).numpy().tobytes() if v.numel() else b"")
+    return h.hexdigest()
+
+
 def save_checkpoint(
     path: str | os.PathLike[str], net: EmotiveNet, extra: dict[str, Any] | None = None
 ) -> Path:
-    """Write `net` (weights + config + versions) atomically to `path`; returns the path."""
+    """Write `net` (weights + config + versions + `state_dict_sha256`) atomically; returns the path."""
+    state = {k: v.detach().cpu() for k, v in net.state_dict().items()}
     payload = {
         "format": CHECKPOINT_FORMAT,
         "format_version": CHECKPOINT_VERSION,
         "package_version": __version__,
         "config": net.cfg.to_dict(),
-        "state_dict": {k: v.detach().cpu() for k, v in net.state_dict().items()},
+        "state_dict": state,
+        "state_dict_sha256": state_dict_sha256(state),
         "extra": dict(extra or {}),
     }
     path = Path(path)
@@ -108,6 +121,7 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist or is not a file")
+    _check_file_integrity(path)
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for corrupt / foreign files
@@ -129,7 +143,43 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     for key in ("config", "state_dict", "package_version"):
         if key not in data:
             raise CheckpointError(f"checkpoint {path} misses the {key!r} entry")
+    state = data["state_dict"]
+    if not isinstance(state, dict) or not all(isinstance(v, Tensor) for v in state.values()):
+        raise CheckpointError(f"checkpoint {path}: state_dict is not a dict of tensors")
+    want = data.get("state_dict_sha256")
+    if want is not None and want != state_dict_sha256(state):
+        raise CheckpointError(f"checkpoint {path}: the weights do not match their stored SHA-256 (corrupted)")
+    bad = [k for k, v in state.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
+    if bad:
+        raise CheckpointError(f"checkpoint {path}: {len(bad)} tensors hold NaN or inf (e.g. {bad[:3]})")
     return data
+
+
+def _check_file_integrity(path: Path) -> None:
+    """The shipped SHA-256 of the embedded default; the zip CRCs of every torch (zip) checkpoint."""
+    import zipfile
+
+    from emotive_core.model.weights import shipped_sha256
+
+    want = shipped_sha256(path)
+    if want is not None:
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            while block := f.read(1 << 22):
+                h.update(block)
+        if h.hexdigest() != want:
+            raise CheckpointError(
+                f"checkpoint {path}: SHA-256 {h.hexdigest()} is not the shipped {want} (corrupted install)"
+            )
+    if not zipfile.is_zipfile(path):
+        return  # legacy (non-zip) torch files carry no checksums; torch.load judges them
+    try:
+        with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        raise CheckpointError(f"checkpoint {path}: damaged zip container ({exc})") from exc
+    if bad is not None:
+        raise CheckpointError(f"checkpoint {path}: entry {bad!r} fails its CRC check (corrupted file)")
 
 
 def load_checkpoint(
@@ -139,9 +189,9 @@ def load_checkpoint(
     data = read_checkpoint(path)
     try:
         cfg = ModelConfig.from_dict(data["config"])
-    except ConfigError as exc:
-        raise CheckpointError(f"checkpoint {path}: bad config: {exc}") from exc
-    net = EmotiveNet(cfg)
+        net = EmotiveNet(cfg)
+    except (ConfigError, TypeError, ValueError, KeyError, AttributeError) as exc:
+        raise CheckpointError(f"checkpoint {path}: bad config: {type(exc).__name__}: {exc}") from exc
     try:
         net.load_state_dict(data["state_dict"], strict=True)
     except RuntimeError as exc:

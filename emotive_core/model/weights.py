@@ -8,6 +8,7 @@ from importlib import resources
 from pathlib import Path
 
 DEFAULT_WEIGHTS = "default.pt"
+DEFAULT_SHA256 = "default.pt.sha256"  # `sha256sum` line of the shipped file, checked on every load
 MODEL_CARD = "MODEL_CARD.md"
 # Points the node, the bag tool and the demo at another checkpoint (or "" for none).
 ENV_VAR = "EMOTIVE_DEFAULT_CHECKPOINT"
@@ -63,3 +64,14 @@ def auto_input_scale(sensor_size: tuple[int, int], train_size: tuple[int, int] |
         return 1.0
     ratio = math.sqrt(train_size[0] * train_size[1] / (sensor_size[0] * sensor_size[1]))
     return min(1.0, max(MIN_INPUT_SCALE, ratio))
+
+
+def shipped_sha256(path: str | os.PathLike[str]) -> str | None:
+    """The SHA-256 (hex) that the package ships for `path` when it is the embedded default, else None."""
+    weights = Path(str(resources.files("emotive_core") / "weights"))
+    try:
+        if Path(path).resolve() != (weights / DEFAULT_WEIGHTS).resolve():
+            return None
+        return (weights / DEFAULT_SHA256).read_text().split()[0]
+    except (OSError, IndexError):
+        return None
