@@ -116,8 +116,9 @@ def save_checkpoint(
     return path
 
 
-def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Load and check a checkpoint's layout and version (weights not yet fitted to a model)."""
+def read_checkpoint(path: str | os.PathLike[str], *, verify: bool = True) -> dict[str, Any]:
+    """Load and check a checkpoint's file integrity, layout and version (weights not yet fitted
+    to a model); `verify` also checks the weights (`verify_weights`)."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist or is not a file")
@@ -146,13 +147,21 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     state = data["state_dict"]
     if not isinstance(state, dict) or not all(isinstance(v, Tensor) for v in state.values()):
         raise CheckpointError(f"checkpoint {path}: state_dict is not a dict of tensors")
+    if verify:
+        verify_weights(path, data)
+    return data
+
+
+def verify_weights(path: str | os.PathLike[str], data: dict[str, Any]) -> None:
+    """CheckpointError unless the state dict matches its stored SHA-256 (when the checkpoint has
+    one) and every floating tensor is finite."""
+    state = data["state_dict"]
     want = data.get("state_dict_sha256")
     if want is not None and want != state_dict_sha256(state):
         raise CheckpointError(f"checkpoint {path}: the weights do not match their stored SHA-256 (corrupted)")
     bad = [k for k, v in state.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
     if bad:
         raise CheckpointError(f"checkpoint {path}: {len(bad)} tensors hold NaN or inf (e.g. {bad[:3]})")
-    return data
 
 
 def _check_file_integrity(path: Path) -> None:
@@ -186,7 +195,7 @@ def load_checkpoint(
     path: str | os.PathLike[str], device: str | torch.device = "cpu"
 ) -> tuple[EmotiveNet, dict]:
     """`(net in eval mode on device, checkpoint dict)`; any mismatch raises `CheckpointError`."""
-    data = read_checkpoint(path)
+    data = read_checkpoint(path, verify=False)  # verified after the fit, which names a key mismatch
     try:
         cfg = ModelConfig.from_dict(data["config"])
         net = EmotiveNet(cfg)
@@ -205,6 +214,7 @@ def load_checkpoint(
             f"(e.g. {missing[:3]}), {len(unexpected)} unexpected (e.g. {unexpected[:3]}), "
             f"{len(shape)} shape-mismatched (e.g. {sorted(shape)[:3]}) parameters"
         ) from exc
+    verify_weights(path, data)
     return net.to(device).eval(), data
 
 
@@ -359,5 +369,7 @@ __all__ = [
     "load_checkpoint",
     "model_card",
     "read_checkpoint",
+    "state_dict_sha256",
+    "verify_weights",
     "save_checkpoint",
 ]
