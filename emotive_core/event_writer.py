@@ -235,7 +235,7 @@ class EventFileWriter:
                         hdr = {"descr": npformat.dtype_to_descr(np.dtype(dt)), "fortran_order": False}
                         npformat.write_array_header_1_0(member, {**hdr, "shape": (self.count,)})
                         with open(Path(self._spool.name) / k, "rb") as src:
-                            while block := src.read(1 << 22):
+                            while block := src.read(1 << 20):
                                 member.write(block)
                 size = np.asarray(self.sensor_size or (0, 0), dtype=np.int64)
                 with zf.open("sensor_size.npy", "w") as member:

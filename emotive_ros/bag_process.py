@@ -107,6 +107,11 @@ def _nearest(keys: list[int], value: int, tol: int) -> int | None:
     return best
 
 
+#: At most this many predictions wait for GT, and GT images per kind for a prediction (memory:
+#: one window's arrays each, ~11 MB at 640x480 with events); the oldest go first.
+MAX_UNMATCHED = 32
+
+
 @dataclass
 class _Pending:
     stamp_ns: int
@@ -139,6 +144,8 @@ class GtEvaluator:
         self.predictions = 0
         self.keep_pairs = keep_pairs
         self.pairs: list[dict[str, Any]] = []
+        self.dropped_unmatched = 0  # predictions given up on (no GT within the horizon)
+        self._horizon_ns = 10 * max(self.tolerance_ns, 100_000_000)
 
     @property
     def has_gt(self) -> bool:
@@ -152,6 +159,13 @@ class GtEvaluator:
         self.gt[kind][int(stamp_ns)] = array
         self.gt_count[kind] += 1
         self._retry()
+        # predictions far older than this GT will never match (stamps grow in a bag)
+        old = [p for p in self.pending if p.stamp_ns < int(stamp_ns) - self._horizon_ns]
+        if old:
+            self.dropped_unmatched += len(old)
+            self.pending = [p for p in self.pending if p.stamp_ns >= int(stamp_ns) - self._horizon_ns]
+        if len(self.gt[kind]) > MAX_UNMATCHED:
+            del self.gt[kind][min(self.gt[kind])]
 
     def add_prediction(
         self,
@@ -167,6 +181,10 @@ class GtEvaluator:
         p = _Pending(int(stamp_ns), int(window_us), flow, mid, events, K)
         if not self._try(p):
             self.pending.append(p)
+            if len(self.pending) > MAX_UNMATCHED:
+                del self.pending[0]
+                self.dropped_unmatched += 1
+            self._prune(p.stamp_ns)  # GT far older than this prediction will never match either
 
     def _retry(self) -> None:
         if self.pending:
@@ -245,7 +263,7 @@ class GtEvaluator:
 
     def _prune(self, stamp_ns: int) -> None:
         """Drop GT far older than the last match (windows the predictor never produced)."""
-        horizon = stamp_ns - 10 * max(self.tolerance_ns, 100_000_000)
+        horizon = stamp_ns - self._horizon_ns
         for pool in self.gt.values():
             for k in [k for k in pool if k < horizon]:
                 del pool[k]
@@ -258,7 +276,7 @@ class GtEvaluator:
             "predictions": self.predictions,
             "gt_windows": self.gt_count["flow"],
             "matched": len(self.rows),
-            "unmatched_predictions": len(self.pending),
+            "unmatched_predictions": len(self.pending) + self.dropped_unmatched,
             "match_tolerance_us": self.tolerance_ns / 1000.0,
             "metrics": {k: _finite(v) for k, v in sorted(means.items())},
             "metrics_pixel_pooled": {k: _finite(v) for k, v in sorted(pooled.items())},

@@ -346,3 +346,69 @@ def test_empty_storage_identifier_storage_from_file(tmp_path: Path, rename: bool
     assert "storage_identifier: ''" in text
     meta.write_text(text)
     assert [(t.name, t.count) for t in list_topics(bag)] == [(TOPIC, 10)]
+
+
+# -------------------------------------------------------------- 9. bounded GT matching, streaming export
+def test_gt_evaluator_bounded_when_gt_stamps_never_match() -> None:
+    from emotive_ros.bag_process import GtEvaluator
+
+    ev = GtEvaluator(tolerance_us=10_000)
+    flow, mid = np.zeros((2, 4, 5), np.float32), np.ones((4, 5), np.float32)
+    for k in range(500):
+        t = 10**18 + k * 100_000_000
+        ev.add_gt("flow", t + 50_000_000, flow)  # always 50 ms off: never within 10 ms
+        ev.add_prediction(t, 100_000, flow, mid)
+    assert len(ev.pending) <= 32 and len(ev.gt["flow"]) <= 32
+    rep = ev.report()
+    assert rep["matched"] == 0 and rep["unmatched_predictions"] == 500
+
+
+def test_export_events_streams_instead_of_holding_the_recording(tmp_path: Path) -> None:
+    import tracemalloc
+
+    from emotive_ros.bag_tool import export_events
+
+    bag = mono_bag(tmp_path / "in", n_packets=100, events_per_ms=10_000)  # 1 M events, 13 MB decoded
+    for suffix in (".npz", ".h5"):
+        tracemalloc.start()
+        s = export_events(bag, tmp_path / f"ev{suffix}", progress=False)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert s["events"] == 1_000_000
+        assert peak < 8_000_000, f"{suffix}: peak {peak / 1e6:.1f} MB"  # decoded events: 13 MB
+    got = np.load(tmp_path / "ev.npz")
+    ref = np.concatenate([np.frombuffer(bytes(m.msg.events), "<u8") for m in _msgs(bag)])
+    assert (got["x"] == ((ref >> np.uint64(32)) & np.uint64(0xFFFF))).all()
+    assert got["t"].size == 1_000_000 and (np.diff(got["t"]) >= 0).all()
+    import h5py
+    import hdf5plugin  # noqa: F401
+
+    with h5py.File(tmp_path / "ev.h5") as f:
+        t = f["events/t"][:].astype(np.int64) + int(f["t_offset"][()])
+        assert (t == got["t"]).all() and (f["events/x"][:] == got["x"]).all()
+        ms = f["ms_to_idx"][:]
+        rel = t - int(f["t_offset"][()])
+        assert (ms == np.searchsorted(rel, np.arange(ms.size) * 1000, side="left")).all()
+
+
+def _msgs(bag: Path) -> list:
+    with open_bag(bag) as r:
+        return list(iter_messages(r, TOPIC))
+
+
+# -------------------------------------------------------------- 6. --sensor-size
+def test_process_sensor_size_above_limit_needs_override(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    Packet = get_typestore().types["event_camera_msgs/msg/EventPacket"]
+    bag = mono_bag(tmp_path / "in", n_packets=30)
+    with write_mcap(tmp_path / "big") as w:
+        w.add_topic(TOPIC, "event_camera_msgs/msg/EventPacket")
+        for m in _msgs(bag):
+            fields = {f: getattr(m.msg, f) for f in m.msg.__dataclass_fields__}
+            w.write(TOPIC, m.timestamp_ns, Packet(**{**fields, "height": 8000, "width": 8000}))
+    args = ["process", str(tmp_path / "big"), "--no-progress", "--window-ms", "5", "--iterations", "1"]
+    assert bag_main([*args[:2], str(tmp_path / "o1"), *args[2:]]) == 2
+    assert "8000x8000" in capsys.readouterr().err and not (tmp_path / "o1").exists()
+    assert bag_main([*args[:2], str(tmp_path / "o2"), *args[2:], "--sensor-size", f"{W}x{H}"]) == 0
+    assert list_topics(tmp_path / "o2")[0].count > 0
