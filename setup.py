@@ -13,6 +13,7 @@ setup(
     package_data={
         "emotive_core": ["configs/*.yaml", "weights/*.pt", "weights/*.md", "weights/*.sha256"],
         "msg_adapters": ["msg_defs/*/msg/*.msg"],
+        "emotive_ros": ["fastdds_loopback.xml"],
     },
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),

@@ -33,8 +33,10 @@ import threading
 import time
 from pathlib import Path
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
+from emotive_ros.dds import apply_loopback  # noqa: E402
+
+# loopback-only DDS whatever the caller's environment says (no wider range, no peers)
+apply_loopback(domain_id=int(os.environ.get("ROS_DOMAIN_ID", 101 + os.getpid() % 100)))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402

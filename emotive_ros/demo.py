@@ -3,7 +3,7 @@
 1. generate a short synthetic sequence (CarlaEvent3D layout, small resolution),
 2. convert it to an mcap rosbag2 (evt3 EventPackets, CameraInfo, GT flow / M / depth),
 3. start the node (`python -m emotive_ros.node`) and the player (`emotive-bag play`) as two
-   processes over loopback DDS (`ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`, a private
+   processes over loopback-only DDS (`emotive_ros.dds`: a Fast DDS profile on 127.0.0.1, a private
    `ROS_DOMAIN_ID`), and record the node's outputs to a bag in this process,
 4. write PNGs (flow colour wheel, motion in depth, scene-flow bird's-eye view; prediction beside
    GT) and a metrics table against the ground truth.
@@ -331,15 +331,16 @@ def run_demo(
     K = np.asarray(yaml.safe_load((seq_dir / "calib.yaml").read_text())["K"], dtype=np.float64)
 
     # 3: node + player in two processes, recorder here
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["ROS_DOMAIN_ID"] = str(domain_id if domain_id is not None else 102 + os.getpid() % 100)
+    from emotive_ros.dds import loopback_env
+
+    env = loopback_env(domain_id=domain_id if domain_id is not None else 102 + os.getpid() % 100)
     env["PYTHONUNBUFFERED"] = "1"
     # torch threads of the node: half the cores (the player and the recorder need CPU too); an
     # oversubscribed torch thread pool is many times slower than one thread
     env.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 2) // 2)))
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+    os.environ.update({k: v for k, v in env.items() if k.startswith(("ROS_", "RMW_", "FAST"))})
+    for key in ("ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY"):
+        os.environ.pop(key, None)
     node_cmd = [
         sys.executable,
         "-m",
