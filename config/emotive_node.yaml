@@ -2,8 +2,8 @@
 #   ros2 run emotive_ros emotive_node --ros-args -r __ns:=/event_camera --params-file emotive_node.yaml
 # The key `/**:` applies to the node in any namespace and under any name (two cameras can share
 # this file); to scope it to one node write its full name instead, e.g. `/cam1/emotive_node:`.
-# Read-only parameters (topics, type, checkpoint, device, num_threads, precision, queue_size) are
-# fixed at start-up; the others can be changed at run time with `ros2 param set`.
+# Read-only parameters (topics, type, checkpoint, device, num_threads, precision, queue_size,
+# sensor_width, sensor_height) are fixed at start-up; the others can be changed at run time with `ros2 param set`.
 # Topics are relative: run the node in the camera's namespace (ros-event-camera convention).
 /**:
   ros__parameters:
@@ -28,3 +28,5 @@
     queue_size: 2                            # windows waiting for the model; the oldest is dropped
     streaming: true                          # stateful inference: the previous window's voxel and features reused
     sub_steps: 1                             # K flow / motion_in_depth messages per window at t0 + j dt / K
+    sensor_width: 0                          # px, read-only; 0 = from the messages (at most 2048)
+    sensor_height: 0                         # px, read-only; 0 = from the messages (at most 2048)

@@ -139,3 +139,38 @@ def test_diagnostics_warn_reflects_recent_past_not_a_counter(node: Any, monkeypa
     node.counters.dropped = 4
     clock[0] += 1.0
     assert node.diagnostics().level == WARN
+
+
+def test_declared_sensor_size_8000x8000_is_dropped_and_parameters_override(ros_context: Any) -> None:
+    from rclpy.parameter import Parameter
+
+    from emotive_ros.node import EmotiveNode
+
+    def make(**params: Any) -> Any:
+        overrides = [
+            Parameter("window_ms", value=1),
+            Parameter("event_type", value="event_camera_msgs/msg/EventPacket"),
+        ]
+        return EmotiveNode(
+            predictor=MeanDisplacementPredictor(),
+            context=ros_context,
+            parameter_overrides=overrides + [Parameter(k, value=v) for k, v in params.items()],
+        )
+
+    n = make()
+    try:
+        for k in range(6):
+            n._on_events(mono_packet(k, size=(8000, 8000)))
+        values = diag(n)
+        assert values["bad_packets"] == "6" and "8000x8000" in values["last_error"]
+        assert n.counters.queued == 0
+    finally:
+        n.destroy_node()
+    n = make(sensor_width=W, sensor_height=H)
+    try:
+        assert n.pipeline.config.sensor_size == (H, W)
+        for k in range(6):
+            n._on_events(mono_packet(k, size=(8000, 8000)))
+        assert diag(n)["bad_packets"] == "0" and n.counters.queued > 0
+    finally:
+        n.destroy_node()
