@@ -638,7 +638,7 @@ def add_process(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--frame-id", default="", help="output frame_id ('' = the input's)")
     p.add_argument(
-        "--sensor-size", default="", help="WIDTHxHEIGHT, overrides the messages' (needed above 2048x2048)"
+        "--sensor-size", default="", metavar="HxW", help="overrides the messages' (needed above 2048x2048)"
     )
     p.add_argument("--checkpoint", default="", help="model checkpoint (default: the embedded model)")
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, auto)")
@@ -662,7 +662,8 @@ def add_process(sub: argparse._SubParsersAction) -> None:
 
 
 def run_process(args: argparse.Namespace) -> int:
-    from emotive_ros.pipeline import PipelineConfig, parse_sensor_size
+    from emotive_core.recordings import parse_sensor_size
+    from emotive_ros.pipeline import PipelineConfig
 
     if args.threads < 0:
         raise ProcessError(f"--threads must be >= 0, got {args.threads}")
@@ -681,7 +682,7 @@ def run_process(args: argparse.Namespace) -> int:
         input_scale=args.input_scale,
         max_output_rate_hz=args.max_output_rate_hz,
         frame_id=args.frame_id,
-        sensor_size=parse_sensor_size(args.sensor_size),
+        sensor_size=parse_sensor_size(args.sensor_size) if args.sensor_size else None,
     )
     opts = ProcessOptions(
         event_topic=args.topic,

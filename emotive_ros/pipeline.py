@@ -382,7 +382,7 @@ class Pipeline:
             raise SensorSizeLimitError(
                 f"event messages declare a {size[1]}x{size[0]} (width x height) sensor, more than the "
                 f"{MAX_SENSOR_SIZE[1]}x{MAX_SENSOR_SIZE[0]} limit; set the sensor size explicitly "
-                "(node parameters sensor_width / sensor_height, emotive-bag process --sensor-size WxH)"
+                "(node parameters sensor_width / sensor_height, emotive-bag process --sensor-size HxW)"
             )
         return events
 
@@ -578,17 +578,6 @@ def sensor_size_override(height: int, width: int) -> tuple[int, int] | None:
     if height <= 0 or width <= 0:
         raise PipelineError(f"sensor size {width}x{height}: give both width and height (> 0), or neither")
     return int(height), int(width)
-
-
-def parse_sensor_size(text: str) -> tuple[int, int] | None:
-    """`"WxH"` (e.g. `1280x720`) -> (H, W); `""` -> None."""
-    if not text:
-        return None
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise PipelineError(f"sensor size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x720") from None
-    return sensor_size_override(h, w)
 
 
 def replace_config(config: PipelineConfig, **changes: Any) -> PipelineConfig:

@@ -410,5 +410,5 @@ def test_process_sensor_size_above_limit_needs_override(
     args = ["process", str(tmp_path / "big"), "--no-progress", "--window-ms", "5", "--iterations", "1"]
     assert bag_main([*args[:2], str(tmp_path / "o1"), *args[2:]]) == 2
     assert "8000x8000" in capsys.readouterr().err and not (tmp_path / "o1").exists()
-    assert bag_main([*args[:2], str(tmp_path / "o2"), *args[2:], "--sensor-size", f"{W}x{H}"]) == 0
+    assert bag_main([*args[:2], str(tmp_path / "o2"), *args[2:], "--sensor-size", f"{H}x{W}"]) == 0
     assert list_topics(tmp_path / "o2")[0].count > 0

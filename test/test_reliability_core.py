@@ -67,15 +67,6 @@ def test_sensor_size_override_wins_and_crops() -> None:
     assert pipe.stats.extra["outside_sensor_size"] == 10  # packet 3 (x = 40)
 
 
-def test_sensor_size_cli_override_parses() -> None:
-    from emotive_ros.pipeline import PipelineError, parse_sensor_size
-
-    assert parse_sensor_size("1280x720") == (720, 1280)
-    assert parse_sensor_size("") is None
-    with pytest.raises(PipelineError, match="WIDTHxHEIGHT"):
-        parse_sensor_size("1280")
-
-
 # -------------------------------------------------------------- 7. checkpoints
 @pytest.fixture(scope="module")
 def tiny_ckpt(tmp_path_factory: pytest.TempPathFactory) -> Path:
