@@ -203,7 +203,9 @@ def validate(values: dict[str, Any]) -> str:
             return f"unknown parameter {name!r}; known: {', '.join(table)}"
         if not _check_one(p, v):
             return f"parameter {name!r} = {v!r} is not allowed; allowed: {allowed(p)}"
-    if (values.get("sensor_width", 0) > 0) != (values.get("sensor_height", 0) > 0):
+    if {"sensor_width", "sensor_height"} <= set(values) and (values["sensor_width"] > 0) != (
+        values["sensor_height"] > 0
+    ):
         return "parameters 'sensor_width' and 'sensor_height': both 0 (from the messages) or both > 0"
     window = values.get("window_ms", 100)
     hop = values.get("hop_ms", 0)

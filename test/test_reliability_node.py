@@ -68,6 +68,7 @@ def node(ros_context: Any) -> Iterator[Any]:
     deadline = time.monotonic() + 10.0
     while n._pubs["flow"].get_subscription_count() == 0 and time.monotonic() < deadline:
         time.sleep(0.01)
+    n._any_subscriber = lambda: True  # decode as when an output has a subscriber (lazy decoding)
     try:
         yield n
     finally:
@@ -151,11 +152,13 @@ def test_declared_sensor_size_8000x8000_is_dropped_and_parameters_override(ros_c
             Parameter("window_ms", value=1),
             Parameter("event_type", value="event_camera_msgs/msg/EventPacket"),
         ]
-        return EmotiveNode(
+        node = EmotiveNode(
             predictor=MeanDisplacementPredictor(),
             context=ros_context,
             parameter_overrides=overrides + [Parameter(k, value=v) for k, v in params.items()],
         )
+        node._any_subscriber = lambda: True  # decode as when an output has a subscriber
+        return node
 
     n = make()
     try:
