@@ -100,7 +100,16 @@ def test_node_and_player_bind_loopback_only(tmp_path: Path) -> None:
     log_node, log_play = tmp_path / "node.log", tmp_path / "play.log"
     with open(log_node, "w") as ln, open(log_play, "w") as lp:
         node = subprocess.Popen(
-            [sys.executable, "-m", "emotive_ros.node", "--ros-args", "-p", "device:=cpu"],
+            [
+                sys.executable,
+                "-m",
+                "emotive_ros.node",
+                "--ros-args",
+                "-r",
+                "__ns:=/event_camera",
+                "-p",
+                "device:=cpu",
+            ],
             env=env,
             stdout=ln,
             stderr=subprocess.STDOUT,
