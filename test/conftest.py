@@ -8,15 +8,10 @@ from pathlib import Path
 
 import pytest
 
-# Must be set before any rclpy.init(): DDS binds and sends on 127.0.0.1 only (a Fast DDS
-# profile, emotive_ros/dds.py), and subprocesses inherit it. A distinct domain per test
-# process, so parallel runs never see each other.
-from emotive_ros.dds import loopback_env  # noqa: E402
-
-_env = loopback_env(domain_id=int(os.environ.get("ROS_DOMAIN_ID", 1 + os.getpid() % 100)))
-os.environ.update(_env)
-for _key in ("ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY"):
-    os.environ.pop(_key, None)
+# Must be set before any rclpy.init(): no DDS traffic may leave the loopback.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+# A distinct domain per test process, so parallel runs never see each other.
+os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 # One compute thread per test process (and its subprocesses): on 2 shared cores torch's
 # default of one thread per core oversubscribes and runs many times slower.
 os.environ.setdefault("OMP_NUM_THREADS", "1")

@@ -96,7 +96,10 @@ def _bag(path: Path) -> Path:
 
 def test_node_and_player_bind_loopback_only(tmp_path: Path) -> None:
     bag = _bag(tmp_path / "bag")
-    env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    from emotive_ros.dds import loopback_env
+
+    env = loopback_env(domain_id=int(os.environ["ROS_DOMAIN_ID"]))
+    env.update(PYTHONUNBUFFERED="1", PYTHONPATH=str(Path(__file__).resolve().parents[1]))
     log_node, log_play = tmp_path / "node.log", tmp_path / "play.log"
     with open(log_node, "w") as ln, open(log_play, "w") as lp:
         node = subprocess.Popen(

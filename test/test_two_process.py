@@ -88,7 +88,7 @@ def test_play_subprocess_node_outputs(ros_context: object, bag: Path, tmp_path: 
     executor.add_node(node)
     executor.add_node(listener)
     env = dict(os.environ)  # conftest: loopback discovery, this process's ROS_DOMAIN_ID
-    assert env["FASTDDS_DEFAULT_PROFILES_FILE"].endswith("fastdds_loopback.xml")  # loopback only
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     player = subprocess.Popen(
         [
             sys.executable,
