@@ -20,9 +20,10 @@ def test_wheel_and_colours_inside_the_rim_equal_flow_vis() -> None:
     u, v = r * np.cos(a), r * np.sin(a)
     assert np.array_equal(uv_to_rgb(u, v), flow_vis.flow_uv_to_colors(u, v))
     flow = np.stack([u, v]) * 7.0
-    assert np.array_equal(
-        flow_to_bgr(flow, max_flow=7.0), flow_vis.flow_uv_to_colors(u, v, convert_to_bgr=True)
-    )
+    assert np.array_equal(flow_to_rgb(flow, max_magnitude=7.0), flow_vis.flow_uv_to_colors(u, v))
+    # ~/flow_vis: a 513 x 513 look-up table of the same wheel (bench/node_cost.py), within a few levels
+    diff = flow_to_bgr(flow, max_flow=7.0).astype(int) - flow_vis.flow_uv_to_colors(u, v, True).astype(int)
+    assert np.abs(diff).max() <= 6
     assert viz_flow_to_rgb is flow_to_rgb  # one colour map
 
 
