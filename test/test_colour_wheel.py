@@ -22,8 +22,11 @@ def test_wheel_and_colours_inside_the_rim_equal_flow_vis() -> None:
     flow = np.stack([u, v]) * 7.0
     assert np.array_equal(flow_to_rgb(flow, max_magnitude=7.0), flow_vis.flow_uv_to_colors(u, v))
     # ~/flow_vis: a 513 x 513 look-up table of the same wheel (bench/node_cost.py), within a few levels
+    # except on the wheel's own seam (direction +x: hue 54 next to hue 0, a 43-level step), where a
+    # cell centre can lie on the other side of v = 0 than the pixel
     diff = flow_to_bgr(flow, max_flow=7.0).astype(int) - flow_vis.flow_uv_to_colors(u, v, True).astype(int)
-    assert np.abs(diff).max() <= 6
+    off = np.abs(diff).max(axis=-1) > 6
+    assert off.sum() <= 3 and np.all((np.abs(v[off]) < 2 / 512) & (u[off] > 0))
     assert viz_flow_to_rgb is flow_to_rgb  # one colour map
 
 
