@@ -9,6 +9,9 @@
       <transport_descriptor>
         <transport_id>emotive_udp_loopback</transport_id>
         <type>UDPv4</type>
+        <!-- initial peers without a port reach participant ids 0..N-1 on 127.0.0.1; the default 4
+             leaves two participants with ids >= 4 (a test process, a node, a player...) blind -->
+        <maxInitialPeersRange>64</maxInitialPeersRange>
         <interfaceWhiteList>
           <address>127.0.0.1</address>
         </interfaceWhiteList>

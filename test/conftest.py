@@ -8,10 +8,13 @@ from pathlib import Path
 
 import pytest
 
-# Must be set before any rclpy.init(): no DDS traffic may leave the loopback.
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-# A distinct domain per test process, so parallel runs never see each other.
-os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+from emotive_ros.dds import apply_loopback
+
+# Must be set before any rclpy.init(): no DDS traffic may leave the loopback. The Fast DDS
+# profile binds and sends on 127.0.0.1 only (emotive_ros/dds.py; ROS_AUTOMATIC_DISCOVERY_RANGE
+# =LOCALHOST alone still binds every interface); subprocesses inherit it.
+os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))  # parallel runs never meet
+apply_loopback(domain_id=int(os.environ["ROS_DOMAIN_ID"]))
 # One compute thread per test process (and its subprocesses): on 2 shared cores torch's
 # default of one thread per core oversubscribes and runs many times slower.
 os.environ.setdefault("OMP_NUM_THREADS", "1")

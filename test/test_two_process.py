@@ -87,8 +87,10 @@ def test_play_subprocess_node_outputs(ros_context: object, bag: Path, tmp_path: 
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     executor.add_node(listener)
-    env = dict(os.environ)  # conftest: loopback discovery, this process's ROS_DOMAIN_ID
-    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    env = dict(os.environ)  # conftest: the loopback-only DDS profile, this process's ROS_DOMAIN_ID
+    from emotive_ros.dds import LOOPBACK_PROFILE
+
+    assert env["FASTDDS_DEFAULT_PROFILES_FILE"] == str(LOOPBACK_PROFILE)
     player = subprocess.Popen(
         [
             sys.executable,
