@@ -332,12 +332,14 @@ def density_knots_and_weights(
     degree: int = 3,
     knot_eps: float = KNOT_EPS,
     min_weight: float = MIN_WEIGHT,
+    exclude_first: bool = False,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Density-aware adaptation (section 3.3.1) from `D_s` with the sub-block axis last.
 
     density `[..., N_a]` (>= 0, finite) -> knots `[..., n_ctrl + degree + 1]`,
     weights `[..., n_ctrl]` (sum 1), key_times `[..., n_ctrl]` (`i_j / N_a`, 1-based `i_j`,
-    ascending). No gradient flows.
+    ascending). No gradient flows. exclude_first: select among sub-blocks `2..N_a` only
+    (sub-block 1 has no temporal volume; `ModelConfig.first_block`).
 
     Ties: a stable descending sort picks the EARLIER sub-block among equal densities, so an
     all-zero density selects sub-blocks `1..n_ctrl` with uniform weights; the result is
@@ -348,12 +350,16 @@ def density_knots_and_weights(
     if density.dim() < 1:
         raise NurbsError("density must be [..., N_a], got a scalar")
     n_a = density.shape[-1]
-    if n_ctrl < degree + 1 or n_ctrl > n_a:
-        raise NurbsError(f"n_ctrl must be in [degree + 1 = {degree + 1}, N_a = {n_a}], got {n_ctrl}")
+    first = int(bool(exclude_first))  # 0-based index of the first selectable sub-block
+    if n_ctrl < degree + 1 or n_ctrl > n_a - first:
+        raise NurbsError(
+            f"n_ctrl must be in [degree + 1 = {degree + 1}, selectable sub-blocks = {n_a - first}], "
+            f"got {n_ctrl}"
+        )
     if not bool(torch.isfinite(density).all()):
         raise NurbsError("density contains NaN or Inf")
-    order = torch.sort(density, dim=-1, descending=True, stable=True).indices[..., :n_ctrl]
-    idx = torch.sort(order, dim=-1).values  # time order, 0-based
+    order = torch.sort(density[..., first:], dim=-1, descending=True, stable=True).indices[..., :n_ctrl]
+    idx = torch.sort(order, dim=-1).values + first  # time order, 0-based
     key_times = (idx + 1).to(density.dtype) / n_a
     selected = torch.gather(density, -1, idx)
     weights = torch.softmax(selected, dim=-1).clamp_min(min_weight)

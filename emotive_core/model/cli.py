@@ -36,7 +36,7 @@ def _info(args: argparse.Namespace) -> int:
     print(f"format_version  {data['format_version']}")
     print(f"package_version {data['package_version']}")
     print(f"parameters      {count_parameters(net):,}")
-    for key, value in data["config"].items():
+    for key, value in net.cfg.to_dict().items():  # stored config, legacy fields filled
         print(f"config.{key:<16} {value}")
     for key, value in (data.get("extra") or {}).items():
         print(f"extra.{key:<17} {value}")

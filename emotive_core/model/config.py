@@ -16,6 +16,15 @@ from emotive_core.io_utils import atomic_write
 
 VARIANTS = ("emotive", "uniform", "spatial")
 NORMS = ("instance", "batch", "group", "none")
+#: where the temporal lookup of a key time in sub-block n samples volume n (sec. 3.3.2, eq. 4):
+#: "centres" at `T(c_n) - T(c_1)` (the offset between the block centres `c_n = (n - 1/2) / N_a`
+#: that the volume correlates), "key_time" at `T(n / N_a)` (the first checkpoints; overshoots by T(1/N_a))
+TEMPORAL_OFFSETS = ("centres", "key_time")
+#: key times in sub-block 1, which has no volume (eq. 4: n = 2..N_a): "zeros" (an empty lookup, the first
+#: checkpoints), "remap" (look them up in volume 2), "exclude" (select the key sub-blocks among 2..N_a)
+FIRST_BLOCKS = ("zeros", "remap", "exclude")
+#: fields added after the first checkpoints: a stored config without them was trained with these values
+LEGACY_VALUES: dict[str, Any] = {"temporal_offset": "key_time", "first_block": "zeros"}
 
 
 class ConfigError(EmotiveError):
@@ -62,6 +71,8 @@ class ModelConfig:
     mid_eps: float = 1e-4  # px^2 (full res), regularises M towards 1 where motion is tiny (method-notes)
     # Sec. 3.4 / Alg. 1 fuses the views by their mean (default); "lsq" fits M_i - 1 = s tau_i (our option)
     mid_fusion: str = "mean"
+    temporal_offset: str = "centres"  # see TEMPORAL_OFFSETS
+    first_block: str = "remap"  # see FIRST_BLOCKS (paper silent; chosen by measurement, docs/fidelity.md)
     extra: dict[str, Any] = field(default_factory=dict)  # free-form notes, ignored by the model
 
     def __post_init__(self) -> None:
@@ -128,6 +139,15 @@ class ModelConfig:
                 )
             if self.num_anchors < 2:
                 raise ConfigError(f"num_anchors={self.num_anchors}; the temporal volumes need >= 2")
+        if self.temporal_offset not in TEMPORAL_OFFSETS:
+            raise ConfigError(f"temporal_offset={self.temporal_offset!r}; expected one of {TEMPORAL_OFFSETS}")
+        if self.first_block not in FIRST_BLOCKS:
+            raise ConfigError(f"first_block={self.first_block!r}; expected one of {FIRST_BLOCKS}")
+        if self.temporal and self.first_block == "exclude" and self.num_ctrl > self.num_anchors - 1:
+            raise ConfigError(
+                f"first_block='exclude' selects num_ctrl={self.num_ctrl} of the num_anchors - 1 = "
+                f"{self.num_anchors - 1} sub-blocks 2..N_a; use 'remap' or more anchors"
+            )
         if self.mid_fusion not in ("mean", "lsq"):
             raise ConfigError(f"mid_fusion={self.mid_fusion!r}; expected 'mean' or 'lsq'")
         if self.density_norm not in ("max", "none"):
@@ -161,6 +181,14 @@ class ModelConfig:
             return cls(**data)
         except TypeError as exc:  # e.g. a tuple field given a scalar
             raise ConfigError(f"bad model config value: {exc}") from exc
+
+    @classmethod
+    def from_stored(cls, data: dict[str, Any]) -> ModelConfig:
+        """`from_dict` for a config stored in a checkpoint: fields it lacks take `LEGACY_VALUES`
+        (the behaviour it was trained with), not today's defaults."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"model config must be a mapping, got {type(data).__name__}")
+        return cls.from_dict({**LEGACY_VALUES, **data})
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike[str]) -> ModelConfig:

@@ -115,10 +115,11 @@ class TemporalCorr:
     def __call__(self, disp: Tensor, block: Tensor) -> Tensor:
         """Costs at the key times.
 
-        disp `[B, J, 2, H, W]`: trajectory `T(t_l,j)` (x, y) in 1/8-res px; block `[B, J, H, W]` (long):
-        1-based sub-block index `i_j` of each key time. Returns `[B, J * levels * (2r+1)^2, H, W]`,
-        ordered (key, level, dy, dx). Key times in sub-block 1 have no volume (paper: `n = 2..N_a`) and
-        give zeros.
+        disp `[B, J, 2, H, W]`: lookup offset (x, y) in 1/8-res px of each key time (sampled at `p + disp`
+        in row p of the volume; `EmotiveNet._lookup_basis`); block `[B, J, H, W]` (long): 1-based
+        sub-block `n` whose volume each key time samples. Returns `[B, J * levels * (2r+1)^2, H, W]`,
+        ordered (key, level, dy, dx). Sub-block 1 has no volume (paper: `n = 2..N_a`) and gives zeros
+        (`ModelConfig.first_block` decides whether that happens).
         """
         b, j, _, h, w = disp.shape
         r = self.radius

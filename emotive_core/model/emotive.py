@@ -21,7 +21,12 @@ from emotive_core.model.temporal_encoder import TemporalEncoder
 from emotive_core.model.update import UpdateBlock
 from emotive_core.model.upsample import convex_upsample, nearest_upsample
 from emotive_core.motion_in_depth import fuse_views_to_one, fusion_gains, motion_in_depth_from_values
-from emotive_core.nurbs import Trajectory, density_knots_and_weights, uniform_knots_and_weights
+from emotive_core.nurbs import (
+    Trajectory,
+    basis_functions,
+    density_knots_and_weights,
+    uniform_knots_and_weights,
+)
 
 
 class BatchError(EmotiveError):
@@ -103,6 +108,31 @@ def fused_mid_at_keys(traj: Trajectory, key_times: Tensor, eps: float, fusion: s
     """Algorithm 1 at per-pixel key times `[..., J]` in (0, 1], fused to tau = 1 -> `[...]`
     (`fusion`: see `motion_in_depth.fuse_views_to_one`)."""
     return fuse_views_to_one(mid_views_at_keys(traj, key_times, eps), key_times, fusion)
+
+
+def rational_basis(knots: Tensor, weights: Tensor, times: Tensor, degree: int) -> Tensor:
+    """`R_i(t_j) = N_i(t_j) w_i / sum_k N_k(t_j) w_k` at times `[..., J]`: `[..., J, N_c]`."""
+    nb = basis_functions(times, knots, degree) * weights.unsqueeze(-2)
+    return nb / nb.sum(-1, keepdim=True)
+
+
+def temporal_lookup_basis(
+    knots: Tensor, weights: Tensor, blocks: Tensor, degree: int, num_anchors: int, temporal_offset: str
+) -> Tensor:
+    """Basis `[B, H8, W8, J, N_c]` of each temporal lookup's offset (linear in the control points).
+
+    knots `[B, H8, W8, m]`, weights `[B, H8, W8, N_c]`; blocks `[B, J, H8, W8]` (long): the 1-based
+    sub-block n whose volume (sub-block 1 against n, eq. 4) key j samples. temporal_offset "centres":
+    `T(c_n) - T(c_1)`, `c_n = (n - 1/2) / N_a`, the motion between the centres of the two blocks the
+    volume correlates; "key_time": `T(n / N_a)` (the first checkpoints; overshoots by about `T(1 / N_a)`).
+    """
+    blk = blocks.permute(0, 2, 3, 1).to(knots.dtype)  # [B, H8, W8, J]
+    if temporal_offset == "key_time":
+        return rational_basis(knots, weights, blk / num_anchors, degree)
+    ref = torch.full_like(blk[..., :1], 0.5 / num_anchors)
+    return rational_basis(knots, weights, (blk - 0.5) / num_anchors, degree) - rational_basis(
+        knots, weights, ref, degree
+    )
 
 
 @dataclass
@@ -266,10 +296,12 @@ class EmotiveNet(nn.Module):
         knots, weights, key_times, corr_t, blocks, key_info = self._trajectory_setup(
             batch, b, h8, w8, ph, pw, dev, dt
         )
-        # rational basis at the key times, [B, H8, W8, J, N_c] (knots fixed over the refinements)
+        # rational basis of the lookup offsets, [B, H8, W8, J, N_c] (knots fixed over the refinements)
         rbasis = None
         if corr_t is not None:
-            rbasis = self._rational_basis(knots, weights, key_times)
+            rbasis = temporal_lookup_basis(
+                knots, weights, blocks, self.degree, cfg.num_anchors, cfg.temporal_offset
+            )
 
         ys, xs = torch.meshgrid(
             torch.arange(h8, device=dev, dtype=dt), torch.arange(w8, device=dev, dtype=dt), indexing="ij"
@@ -288,7 +320,7 @@ class EmotiveNet(nn.Module):
             temporal = None
             if corr_t is not None and rbasis is not None:
                 ctrl = torch.cat([torch.zeros_like(free[:, :1]), free], dim=1)  # [B, N_c, 2, H8, W8]
-                disp = torch.einsum("bhwjn,bnchw->bjchw", rbasis, ctrl)  # T(t_l,j), 1/8 px
+                disp = torch.einsum("bhwjn,bnchw->bjchw", rbasis, ctrl)  # lookup offsets, 1/8 px
                 temporal = corr_t(disp, blocks)
             last = it == iters - 1
             with self._amp(dev):
@@ -321,7 +353,8 @@ class EmotiveNet(nn.Module):
         dev: torch.device,
         dt: torch.dtype,
     ):
-        """Knots `[B,H8,W8,m]`, weights `[B,H8,W8,N_c]`, key times `[B,H8,W8,J]`, temporal corr, lookups."""
+        """Knots `[B,H8,W8,m]`, weights `[B,H8,W8,N_c]`, key times `[B,H8,W8,J]`, temporal corr, the 1-based
+        sub-block `[B,J,H8,W8]` (long) whose volume each key time looks up, key-time / weight planes."""
         cfg = self.cfg
         if not cfg.temporal:
             knots = torch.tensor([0.0, 0.0, 1.0, 1.0], device=dev, dtype=dt).expand(b, h8, w8, 4)
@@ -344,21 +377,18 @@ class EmotiveNet(nn.Module):
                 dens = dens / dens.amax(-1, keepdim=True).clamp_min(1e-12)
             if cfg.density_temperature != 1.0:  # softmax(D_s / T): top-k order and knots unchanged
                 dens = dens / cfg.density_temperature
-            knots, weights, key_times = density_knots_and_weights(dens, self.n_ctrl, self.degree)
+            knots, weights, key_times = density_knots_and_weights(
+                dens, self.n_ctrl, self.degree, exclude_first=cfg.first_block == "exclude"
+            )
         else:
             knots, weights, key_times = uniform_knots_and_weights(
                 (b, h8, w8), self.n_ctrl, self.degree, cfg.num_anchors, dtype=dt, device=dev
             )
         blocks = torch.round(key_times * cfg.num_anchors).long().permute(0, 3, 1, 2)  # 1-based i_j
+        if cfg.first_block == "remap":  # sub-block 1 has no volume (eq. 4: n = 2..N_a): use volume 2
+            blocks = blocks.clamp(min=2)
         key_info = torch.cat([key_times, weights], dim=-1).permute(0, 3, 1, 2).contiguous()
         return knots, weights, key_times, corr_t, blocks, key_info
-
-    def _rational_basis(self, knots: Tensor, weights: Tensor, key_times: Tensor) -> Tensor:
-        """`R_i(t_j) = N_i(t_j) w_i / sum_k N_k(t_j) w_k`: `[B, H8, W8, J, N_c]` (no gradient: inputs)."""
-        from emotive_core.nurbs import basis_functions
-
-        nb = basis_functions(key_times, knots, self.degree) * weights.unsqueeze(-2)
-        return nb / nb.sum(-1, keepdim=True)
 
     def _full_res(
         self, free: Tensor, mask: Tensor, knots: Tensor, weights: Tensor, key_times: Tensor, h: int, w: int

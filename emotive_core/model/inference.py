@@ -138,7 +138,7 @@ def load_checkpoint(
     """`(net in eval mode on device, checkpoint dict)`; any mismatch raises `CheckpointError`."""
     data = read_checkpoint(path)
     try:
-        cfg = ModelConfig.from_dict(data["config"])
+        cfg = ModelConfig.from_stored(data["config"])
     except ConfigError as exc:
         raise CheckpointError(f"checkpoint {path}: bad config: {exc}") from exc
     net = EmotiveNet(cfg)
