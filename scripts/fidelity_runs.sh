@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# Issue 17's tables (docs/fidelity.md): every row trained by the same command and budget, then one
+# emotive-eval run over all of them on the test split (and one on the val split, where sigma is chosen).
+#
+#   scripts/fidelity_runs.sh DATA OUT STEPS [JOBS]
+#   e.g. scripts/fidelity_runs.sh out/data/synth96x128 out/fidelity 250 2
+#
+# DATA: an emotive-generate dataset (train_cpu_small's: 60 x 20 samples at 96 x 128, seed 0);
+# STEPS: the OneCycle length of every run; JOBS: runs side by side (1 torch thread + 1 loader each).
+set -euo pipefail
+DATA=${1:?DATA}
+OUT=${2:?OUT}
+STEPS=${3:?STEPS}
+JOBS=${4:-2}
+PY=${PYTHON:-python}
+mkdir -p "$OUT"
+
+# name  --set overrides (on train_cpu_small, whose model values are the new defaults)
+ROWS=$(cat <<'EOF'
+emotive_old model.temporal_offset=key_time model.first_block=zeros
+emotive_centres model.temporal_offset=centres model.first_block=zeros
+emotive_remap model.temporal_offset=centres model.first_block=remap
+emotive_exclude model.temporal_offset=centres model.first_block=exclude
+uniform model.variant=uniform
+spatial model.variant=spatial
+sigma_0.5 model.kymo_sigma=0.5
+sigma_2 model.kymo_sigma=2.0
+sigma_10 model.kymo_sigma=10.0
+sigma_10us model.kymo_sigma=0.012
+EOF
+)
+# sigma_10us: the paper's "10" read in microseconds, 10 / 833.3 us per bin = 0.012 bins (no blur)
+
+train_row() {
+  local name=$1; shift
+  local sets=()
+  for kv in "$@"; do sets+=(--set "$kv"); done
+  [ -f "$OUT/$name/model.pt" ] && return 0
+  OMP_NUM_THREADS=1 "$PY" -m emotive_core.train --config train_cpu_small --data "$DATA" --out "$OUT/$name" \
+    --steps "$STEPS" --threads 1 --no-progress "${sets[@]}" > "$OUT/$name.log" 2>&1
+  echo "trained $name"
+}
+export -f train_row
+export OUT DATA STEPS PY
+echo "$ROWS" | xargs -P "$JOBS" -L 1 bash -c 'train_row "$@"' _
+
+ckpts=()
+for name in $(echo "$ROWS" | cut -d' ' -f1); do ckpts+=(--checkpoint "$name=$OUT/$name/model.pt"); done
+for split in test val; do
+  OMP_NUM_THREADS=2 "$PY" -m emotive_core.evaluate "${ckpts[@]}" --baseline zero --data "$DATA" \
+    --split "$split" --out "$OUT/eval_$split" --threads 2 --num-vis 0 --no-progress
+done
