@@ -2,11 +2,12 @@
 # Issue 17's tables (docs/fidelity.md): every row trained by the same command and budget, then one
 # emotive-eval run over all of them on the test split (and one on the val split, where sigma is chosen).
 #
-#   scripts/fidelity_runs.sh DATA OUT STEPS [JOBS]
-#   e.g. scripts/fidelity_runs.sh out/data/synth96x128 out/fidelity 250 2
+#   [TEST_SAMPLES=N] [VAL_SAMPLES=N] scripts/fidelity_runs.sh DATA OUT STEPS [JOBS]
+#   e.g. scripts/fidelity_runs.sh out/data/synth96x128 out/fidelity 100 2
 #
 # DATA: an emotive-generate dataset (train_cpu_small's: 60 x 20 samples at 96 x 128, seed 0);
-# STEPS: the OneCycle length of every run; JOBS: runs side by side (1 torch thread + 1 loader each).
+# STEPS: the OneCycle length of every run; JOBS: runs side by side (1 torch thread + 1 loader each);
+# TEST_SAMPLES / VAL_SAMPLES: evaluate that many samples per split, evenly spread (default: all).
 set -euo pipefail
 DATA=${1:?DATA}
 OUT=${2:?OUT}
@@ -47,6 +48,7 @@ echo "$ROWS" | xargs -P "$JOBS" -L 1 bash -c 'train_row "$@"' _
 ckpts=()
 for name in $(echo "$ROWS" | cut -d' ' -f1); do ckpts+=(--checkpoint "$name=$OUT/$name/model.pt"); done
 for split in test val; do
+  n=$([ "$split" = test ] && echo "${TEST_SAMPLES:-}" || echo "${VAL_SAMPLES:-}")
   OMP_NUM_THREADS=2 "$PY" -m emotive_core.evaluate "${ckpts[@]}" --baseline zero --data "$DATA" \
-    --split "$split" --out "$OUT/eval_$split" --threads 2 --num-vis 0 --no-progress
+    --split "$split" --out "$OUT/eval_$split" --threads 2 --num-vis 0 --no-progress ${n:+--max-samples "$n"}
 done
