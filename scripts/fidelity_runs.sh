@@ -2,12 +2,13 @@
 # Issue 17's tables (docs/fidelity.md): every row trained by the same command and budget, then one
 # emotive-eval run over all of them on the test split (and one on the val split, where sigma is chosen).
 #
-#   [TEST_SAMPLES=N] [VAL_SAMPLES=N] scripts/fidelity_runs.sh DATA OUT STEPS [JOBS]
+#   [ONLY="row ..."] [TEST_SAMPLES=N] [VAL_SAMPLES=N] scripts/fidelity_runs.sh DATA OUT STEPS [JOBS]
 #   e.g. scripts/fidelity_runs.sh out/data/synth96x128 out/fidelity 100 2
 #
 # DATA: an emotive-generate dataset (train_cpu_small's: 60 x 20 samples at 96 x 128, seed 0);
 # STEPS: the OneCycle length of every run; JOBS: runs side by side (1 torch thread + 1 loader each);
-# TEST_SAMPLES / VAL_SAMPLES: evaluate that many samples per split, evenly spread (default: all).
+# ONLY: train these rows only (default: all); TEST_SAMPLES / VAL_SAMPLES: evaluate that many samples
+# per split, evenly spread (default: all; 0 skips the split). Every row with a model.pt is evaluated.
 set -euo pipefail
 DATA=${1:?DATA}
 OUT=${2:?OUT}
@@ -24,10 +25,10 @@ emotive_remap model.temporal_offset=centres model.first_block=remap
 emotive_exclude model.temporal_offset=centres model.first_block=exclude
 uniform model.variant=uniform
 spatial model.variant=spatial
-sigma_0.5 model.kymo_sigma=0.5
-sigma_2 model.kymo_sigma=2.0
 sigma_10 model.kymo_sigma=10.0
 sigma_10us model.kymo_sigma=0.012
+sigma_2 model.kymo_sigma=2.0
+sigma_0.5 model.kymo_sigma=0.5
 EOF
 )
 # sigma_10us: the paper's "10" read in microseconds, 10 / 833.3 us per bin = 0.012 bins (no blur)
@@ -43,12 +44,16 @@ train_row() {
 }
 export -f train_row
 export OUT DATA STEPS PY
-echo "$ROWS" | xargs -P "$JOBS" -L 1 bash -c 'train_row "$@"' _
+if [ -n "${ONLY:-}" ]; then
+  ROWS=$(echo "$ROWS" | grep -E "^($(echo "$ONLY" | tr ' ' '|')) ")
+fi
+[ -z "$ROWS" ] || echo "$ROWS" | xargs -P "$JOBS" -L 1 bash -c 'train_row "$@"' _
 
 ckpts=()
-for name in $(echo "$ROWS" | cut -d' ' -f1); do ckpts+=(--checkpoint "$name=$OUT/$name/model.pt"); done
+for d in "$OUT"/*/model.pt; do [ -f "$d" ] && ckpts+=(--checkpoint "$(basename "$(dirname "$d")")=$d"); done
 for split in test val; do
   n=$([ "$split" = test ] && echo "${TEST_SAMPLES:-}" || echo "${VAL_SAMPLES:-}")
+  [ "$n" = 0 ] && continue
   OMP_NUM_THREADS=2 "$PY" -m emotive_core.evaluate "${ckpts[@]}" --baseline zero --data "$DATA" \
     --split "$split" --out "$OUT/eval_$split" --threads 2 --num-vis 0 --no-progress ${n:+--max-samples "$n"}
 done
