@@ -145,3 +145,24 @@ def test_the_shipped_checkpoint_keeps_the_lookup_it_was_trained_with() -> None:
         pytest.skip("no embedded default checkpoint")
     net, _ = load_checkpoint(path)
     assert (net.cfg.temporal_offset, net.cfg.first_block) == ("key_time", "zeros")
+
+
+def test_default_sigma_is_the_papers_10_us_without_blur() -> None:
+    # sigma = 10 us at T_k = 120 per 100 ms: 0.012 bins, the same kymograph as no Gaussian at all
+    from emotive_core.events import make_events
+    from emotive_core.representations import event_kymograph
+
+    cfg = ModelConfig()
+    assert cfg.kymo_sigma == pytest.approx(10.0 / (cfg.window_us / cfg.kymo_bins), rel=1e-3)
+    rng = torch.Generator().manual_seed(1)
+    n = 300
+    t = torch.randint(0, 100_000, (n,), generator=rng).numpy()
+    x = torch.randint(0, 16, (n,), generator=rng).numpy()
+    y = torch.randint(0, 8, (n,), generator=rng).numpy()
+    p = torch.randint(0, 2, (n,), generator=rng).numpy()
+    ev = make_events(x, y, t, p)
+    got = event_kymograph(ev, (8, 16), 0, 100_000, num_bins=120, sigma_bins=cfg.kymo_sigma)
+    plain = event_kymograph(ev, (8, 16), 0, 100_000, num_bins=120, sigma_bins=0.0)
+    assert torch.equal(torch.from_numpy(got.kx), torch.from_numpy(plain.kx))
+    blurred = event_kymograph(ev, (8, 16), 0, 100_000, num_bins=120, sigma_bins=1.0)
+    assert not torch.equal(torch.from_numpy(blurred.kx), torch.from_numpy(plain.kx))

@@ -13,6 +13,7 @@ import yaml
 
 from emotive_core.errors import EmotiveError
 from emotive_core.io_utils import atomic_write
+from emotive_core.representations.kymograph import DEFAULT_SIGMA_BINS
 
 VARIANTS = ("emotive", "uniform", "spatial")
 NORMS = ("instance", "batch", "group", "none")
@@ -42,7 +43,7 @@ class ModelConfig:
     variant: str = "emotive"  # "emotive" (density-aware), "uniform" (UniForm row), "spatial" (E-RAFT-like)
     num_bins: int = 7  # B, voxel bins per window (supplementary)
     kymo_bins: int = 120  # T_k, kymograph bins per window (ablation optimum)
-    kymo_sigma: float = 1.0  # Gaussian sigma in kymograph bins (method-notes: the paper's "10" has no unit)
+    kymo_sigma: float = DEFAULT_SIGMA_BINS  # Gaussian sigma in kymograph bins: the paper's 10 us (fidelity.md)
     num_anchors: int = 6  # N_a, temporal sub-blocks
     degree: int = 3  # p
     num_ctrl: int = 5  # N_c
