@@ -2,9 +2,12 @@
 variant: emotive
 num_bins: 7
 kymo_bins: 120
+kymo_sigma: 0.012  # bins: the paper's sigma = 10 us (docs/fidelity.md)
 num_anchors: 6
 degree: 3
 num_ctrl: 5
 corr_radius: 4
 corr_levels: 2
 iters: 6
+temporal_offset: centres  # lookup at the motion between the block centres (eq. 4)
+first_block: remap  # key times in sub-block 1 look up volume 2 (docs/fidelity.md)

@@ -197,7 +197,7 @@ def load_checkpoint(
     """`(net in eval mode on device, checkpoint dict)`; any mismatch raises `CheckpointError`."""
     data = read_checkpoint(path, verify=False)  # verified after the fit, which names a key mismatch
     try:
-        cfg = ModelConfig.from_dict(data["config"])
+        cfg = ModelConfig.from_stored(data["config"])
         net = EmotiveNet(cfg)
     except (ConfigError, TypeError, ValueError, KeyError, AttributeError) as exc:
         raise CheckpointError(f"checkpoint {path}: bad config: {type(exc).__name__}: {exc}") from exc
