@@ -27,7 +27,7 @@ from collections.abc import Callable  # noqa: E402
 import numpy as np  # noqa: E402
 
 from emotive_core.events import EVENT_DTYPE  # noqa: E402
-from msg_adapters.evt3 import decode_evt3, encode_evt3, evt3_backend  # noqa: E402
+from emotive_core.recordings.evt3_words import decode_evt3, encode_evt3, evt3_backend  # noqa: E402
 from msg_adapters.mono import decode_mono, encode_mono  # noqa: E402
 
 WIDTH, HEIGHT = 640, 480
@@ -115,7 +115,7 @@ def first_call_seconds(cache_dir: str) -> tuple[float, float]:
     """(numba import, first `evt3_backend()` call) seconds in a fresh process using `cache_dir`."""
     code = (
         "import time; t0 = time.perf_counter(); import numba; t1 = time.perf_counter()\n"
-        "from msg_adapters.evt3 import evt3_backend; t2 = time.perf_counter()\n"
+        "from emotive_core.recordings.evt3_words import evt3_backend; t2 = time.perf_counter()\n"
         "assert evt3_backend() == 'numba'; print(t1 - t0, time.perf_counter() - t2)"
     )
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)

@@ -51,7 +51,7 @@ T0_NS = 1_700_000_000 * 1_000_000_000
 
 def synth_packets(rate_hz: float, seconds: float, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
     """(events, evt3 bytes) per 1 ms packet: uniform pixels, sorted times, the first at T_FIRST_US."""
-    from msg_adapters.evt3 import encode_evt3
+    from emotive_core.recordings.evt3_words import encode_evt3
 
     rng = np.random.default_rng(seed)
     n = int(rate_hz / 1000)

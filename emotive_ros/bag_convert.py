@@ -237,7 +237,7 @@ class _PacketEncoder:
     """EventPacket (rosbags) builder with the evt3 state and `seq` carried across packets."""
 
     def __init__(self, options: ConvertOptions, sensor_size: tuple[int, int]) -> None:
-        from msg_adapters.evt3 import Evt3EncoderState
+        from emotive_core.recordings.evt3_words import Evt3EncoderState
         from msg_adapters.typestore import get_typestore
 
         self.options = options
@@ -251,7 +251,7 @@ class _PacketEncoder:
         self.seq = 0
 
     def encode(self, events: np.ndarray) -> Any:
-        from msg_adapters.evt3 import encode_evt3
+        from emotive_core.recordings.evt3_words import encode_evt3
         from msg_adapters.images import header
         from msg_adapters.mono import encode_mono
 

@@ -36,7 +36,7 @@ import numpy as np
 
 from emotive_core.errors import EmotiveError
 from emotive_core.events import EVENT_DTYPE
-from msg_adapters.evt3 import Evt3DecodeResult, Evt3State, decode_evt3
+from emotive_core.recordings.evt3_words import Evt3DecodeResult, Evt3State, decode_evt3
 from msg_adapters.legacy import decode_legacy
 from msg_adapters.libcaer import decode_libcaer
 from msg_adapters.mono import decode_mono

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from emotive_core.events import EVENT_DTYPE
+from emotive_core.recordings.evt3_words import encode_evt3
 from msg_adapters.bags import (
     BagError,
     TopicInfo,
@@ -21,7 +22,6 @@ from msg_adapters.bags import (
     write_mcap,
 )
 from msg_adapters.events import PacketDecoder
-from msg_adapters.evt3 import encode_evt3
 from msg_adapters.images import flow_msg, header
 from msg_adapters.typestore import get_typestore
 

@@ -23,20 +23,20 @@ from hypothesis import strategies as st
 
 from emotive_core.errors import EmotiveError
 from emotive_core.events import EVENT_DTYPE
-from msg_adapters.events import (
-    DecoderStateError,
-    EventMessageError,
-    PacketDecoder,
-    SensorSizeError,
-    UnsupportedEncodingError,
-)
-from msg_adapters.evt3 import (
+from emotive_core.recordings.evt3_words import (
     Evt3BackendError,
     Evt3FormatError,
     Evt3State,
     decode_evt3,
     encode_evt3,
     evt3_backend,
+)
+from msg_adapters.events import (
+    DecoderStateError,
+    EventMessageError,
+    PacketDecoder,
+    SensorSizeError,
+    UnsupportedEncodingError,
 )
 from msg_adapters.legacy import decode_legacy
 from msg_adapters.libcaer import LibcaerFormatError, decode_libcaer
@@ -587,7 +587,7 @@ def test_evt3_backends_agree_on_recording(evt3_msgs):
 
 
 def test_evt3_backend_selection(monkeypatch):
-    from msg_adapters import evt3
+    from emotive_core.recordings import evt3_words as evt3
 
     buf, _ = encode_evt3(random_events(np.random.default_rng(7), 200))
     with pytest.raises(Evt3BackendError, match="'cuda'"):
@@ -616,7 +616,7 @@ def test_evt3_numba_without_a_writable_cache_dir():
     # compiles without the on-disk cache instead of failing; results stay right
     code = (
         "import numpy as np, warnings\n"
-        "from msg_adapters.evt3 import evt3_backend, decode_evt3\n"
+        "from emotive_core.recordings.evt3_words import evt3_backend, decode_evt3\n"
         "assert evt3_backend() == 'numba'\n"
         "r = decode_evt3(bytes([3, 0x80, 5, 0x60, 9, 0x00, 7, 0x28]), width=10, height=10)\n"
         "print(r.events.tolist())\n"

@@ -10,8 +10,8 @@ from types import SimpleNamespace
 import numpy as np
 
 from emotive_core.events import EVENT_DTYPE
+from emotive_core.recordings.evt3_words import Evt3EncoderState, encode_evt3
 from msg_adapters.events import PacketDecoder
-from msg_adapters.evt3 import Evt3EncoderState, encode_evt3
 
 W, H = 64, 48
 EPOCH_US = 1 << 24

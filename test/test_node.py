@@ -83,7 +83,7 @@ class Source:
         from event_camera_msgs.msg import EventPacket
 
         if self.kind == "evt3":
-            from msg_adapters.evt3 import encode_evt3
+            from emotive_core.recordings.evt3_words import encode_evt3
 
             data, self._evt3_state = encode_evt3(ev, self._evt3_state)
             time_base = 0

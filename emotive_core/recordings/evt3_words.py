@@ -1,8 +1,7 @@
 """Prophesee EVT 3.0 (`evt3`) word decoder and encoder, numba + vectorised numpy.
 
 The one evt3 decoder of the project: Prophesee RAW files (`emotive_core.recordings`) and ROS
-`EventPacket`s (`msg_adapters.evt3`, the same module under its message-side name) both decode
-through it. No ROS and no message logic here.
+`EventPacket`s (`msg_adapters.events`) both decode through it. No ROS and no message logic here.
 
 The stream is 16-bit little-endian words, type in bits 15..12. Decoding follows
 ros-event-camera/event_camera_codecs
