@@ -6,7 +6,9 @@ linearly interpolated crossing time and moves the reference by `C` (several even
 step when the change spans several thresholds). `C` differs per pixel and polarity
 (mismatch: normal around the nominal value). A refractory period suppresses events that
 follow the pixel's last emitted event too closely (the reference still moves, as in ESIM).
-Background noise is a Poisson process per pixel with random polarity.
+Background noise is a Poisson process per pixel with random polarity. Hot pixels (a random
+fraction of the sensor, fixed per simulator) fire Poisson events of one fixed polarity at a
+high rate, on top of the background.
 """
 
 from __future__ import annotations
@@ -32,6 +34,8 @@ class EsimConfig:
     min_contrast: thresholds are clipped to at least this after the mismatch.
     refractory_us: minimum time between two emitted events of one pixel (microseconds).
     noise_rate_hz: background activity per pixel (events per second, both polarities).
+    hot_pixel_fraction: fraction of the pixels that are hot (0 = none), drawn once per simulator.
+    hot_pixel_rate_hz: event rate of each hot pixel (events per second, one polarity per pixel).
     """
 
     contrast_pos: float = 0.2
@@ -40,14 +44,18 @@ class EsimConfig:
     min_contrast: float = 0.01
     refractory_us: float = 100.0
     noise_rate_hz: float = 0.0
+    hot_pixel_fraction: float = 0.0
+    hot_pixel_rate_hz: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("contrast_pos", "contrast_neg", "min_contrast"):
             if not getattr(self, name) > 0:
                 raise EsimError(f"EsimConfig.{name}: must be > 0, got {getattr(self, name)}")
-        for name in ("threshold_sigma", "refractory_us", "noise_rate_hz"):
+        for name in ("threshold_sigma", "refractory_us", "noise_rate_hz", "hot_pixel_rate_hz"):
             if not getattr(self, name) >= 0:
                 raise EsimError(f"EsimConfig.{name}: must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.hot_pixel_fraction <= 1.0:
+            raise EsimError(f"EsimConfig.hot_pixel_fraction: not in [0, 1]: {self.hot_pixel_fraction}")
 
 
 def _empty() -> np.ndarray:
@@ -87,6 +95,29 @@ def background_noise(
     return _pack(flat[order], t[order], p[order], width)
 
 
+def hot_pixel_events(
+    hot_pixels: np.ndarray,
+    polarity: np.ndarray,
+    width: int,
+    t_start_us: int,
+    t_end_us: int,
+    rate_hz: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Poisson events at `rate_hz` from each flat pixel index in `hot_pixels` [K] with its fixed
+    `polarity` [K] (0 / 1), uniform in [t_start_us, t_end_us), sorted by t."""
+    if t_end_us < t_start_us:
+        raise EsimError(f"hot_pixel_events: t_end_us ({t_end_us}) before t_start_us ({t_start_us})")
+    if hot_pixels.size == 0 or rate_hz <= 0 or t_end_us == t_start_us:
+        return _empty()
+    counts = rng.poisson(rate_hz * (t_end_us - t_start_us) * 1e-6, size=hot_pixels.size)
+    flat = np.repeat(hot_pixels, counts)
+    p = np.repeat(polarity.astype(np.int8), counts)
+    t = rng.integers(int(t_start_us), int(t_end_us), size=flat.size, dtype=np.int64)
+    order = np.argsort(t, kind="stable")
+    return _pack(flat[order], t[order], p[order], width)
+
+
 class EventSimulator:
     """Streaming ESIM: `reset(L0, t0)` then `step(L, t)` per sub-frame; each step returns the
     events in (t_prev, t] (microseconds), sorted by time."""
@@ -108,6 +139,13 @@ class EventSimulator:
         self.c_neg = np.maximum(
             cfg.contrast_neg + cfg.threshold_sigma * self.rng.standard_normal(n), cfg.min_contrast
         )
+        # drawn only when asked for, so a simulator without hot pixels uses the rng as before
+        self.hot_pixels = np.empty(0, dtype=np.int64)
+        self.hot_polarity = np.empty(0, dtype=np.int8)
+        if cfg.hot_pixel_fraction > 0:
+            k = round(cfg.hot_pixel_fraction * n)
+            self.hot_pixels = np.sort(self.rng.choice(n, size=k, replace=False)).astype(np.int64)
+            self.hot_polarity = self.rng.integers(0, 2, size=k).astype(np.int8)
         self._ref: np.ndarray | None = None
         self._prev: np.ndarray | None = None
         self._last = np.full(n, -np.inf)
@@ -178,10 +216,19 @@ class EventSimulator:
         return out
 
     def noise(self, t_start_us: int, t_end_us: int) -> np.ndarray:
-        """Background events of this simulator's configuration in [t_start_us, t_end_us)."""
-        return background_noise(
+        """Background and hot-pixel events of this simulator's configuration in
+        [t_start_us, t_end_us), sorted by t."""
+        bg = background_noise(
             (self.height, self.width), t_start_us, t_end_us, self.config.noise_rate_hz, self.rng
         )
+        if self.hot_pixels.size == 0:
+            return bg
+        hot = hot_pixel_events(
+            self.hot_pixels, self.hot_polarity, self.width, t_start_us, t_end_us,
+            self.config.hot_pixel_rate_hz, self.rng,
+        )
+        out = np.concatenate([bg, hot])
+        return out[np.argsort(out["t"], kind="stable")]
 
 
 def simulate_events(
@@ -202,7 +249,7 @@ def simulate_events(
     sim.reset(frames[0], times[0])
     parts = [sim.step(frames[i], times[i]) for i in range(1, frames.shape[0])]
     events = np.concatenate(parts)
-    if sim.config.noise_rate_hz > 0:
+    if sim.config.noise_rate_hz > 0 or sim.hot_pixels.size:
         noise = sim.noise(int(np.ceil(times[0])), int(np.floor(times[-1])))
         events = np.concatenate([events, noise])
         events = events[np.argsort(events["t"], kind="stable")]

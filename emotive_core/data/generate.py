@@ -1,6 +1,11 @@
 """`emotive-generate`: write a synthetic dataset in the CarlaEvent3D layout.
 
     emotive-generate OUT_DIR --sequences 60 --samples-per-seq 20 --height 96 --width 128 --seed 0
+    emotive-generate OUT_DIR --family mix --noise sensor --sensor-size random   # sensor-like data
+
+--family driving | layered | mix (families.py), --noise condition | sensor (per-sequence sensor
+noise and event rate, sensor.py), --sensor-size fixed (--height x --width) | random (240 x 180 to
+1280 x 720 per sequence).
 
 Sequence i uses condition `conditions[i % len(conditions)]` and the seed
 `SeedSequence([seed, i])`, so a sequence does not depend on how many others are made.
@@ -22,8 +27,9 @@ import yaml
 from tqdm import tqdm
 
 from emotive_core.data.carla import split_sequences, write_sequence, write_splits
+from emotive_core.data.families import FAMILIES, NOISE_MODES, SENSOR_SIZE_MODES, make_sequence
 from emotive_core.data.sample import DatasetError
-from emotive_core.data.synthetic import CONDITION_NAMES, SceneConfig, generate_sequence, get_condition
+from emotive_core.data.synthetic import CONDITION_NAMES, SceneConfig, get_condition
 from emotive_core.errors import EmotiveError
 
 
@@ -55,6 +61,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--render-hz", type=float, default=1000.0, help="internal render rate (default 1000 Hz)")
     p.add_argument("--hfov-deg", type=float, default=90.0, help="horizontal field of view (default 90)")
+    p.add_argument("--family", choices=FAMILIES, default="driving",
+                   help="scene family: driving, layered (textured planes), mix (alternating)")
+    p.add_argument("--noise", choices=NOISE_MODES, default="condition",
+                   help="event noise: condition (per driving condition) or sensor (drawn per sequence)")
+    p.add_argument("--sensor-size", choices=SENSOR_SIZE_MODES, default="fixed",
+                   help="fixed (--height x --width) or random (240x180 to 1280x720 per sequence)")
     p.add_argument("--overwrite", action="store_true", help="replace sequences written with other settings")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -71,7 +83,13 @@ def _settings(args: argparse.Namespace, conditions: list[str]) -> dict[str, obje
         "render_hz": args.render_hz,
         "hfov_deg": args.hfov_deg,
         "conditions": conditions,
+        "family": args.family,
+        "noise": args.noise,
+        "sensor_size": args.sensor_size,
     }
+
+#: generator settings added after the first datasets were written, with the value they had then
+_LATER_KEYS = {"family": "driving", "noise": "condition", "sensor_size": "fixed"}
 
 
 def _existing_matches(folder: Path, seed: int, index: int, settings: dict[str, object]) -> bool:
@@ -89,6 +107,7 @@ def _existing_matches(folder: Path, seed: int, index: int, settings: dict[str, o
         and gen.get("index") == index
         and gen.get("samples_per_seq") == settings["samples_per_seq"]
         and all(gen.get(k) == settings[k] for k in keys)
+        and all(gen.get(k, old) == settings[k] for k, old in _LATER_KEYS.items())
     )
 
 
@@ -127,12 +146,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                     raise DatasetError(
                         f"{folder}: exists with other settings; pass --overwrite to replace it"
                     )
-            seq = generate_sequence(
+            seq = make_sequence(
+                args.family,
                 config,
                 conditions[i % len(conditions)],
                 args.samples_per_seq,
                 np.random.SeedSequence([args.seed, i]),
-                name=names[i],
+                names[i],
+                i,
+                noise=args.noise,
+                sensor_size=args.sensor_size,
             )
             seq.metadata["generator"] = {**settings, "index": i}
             write_sequence(out, seq)

@@ -21,6 +21,7 @@ import numpy as np
 from scipy import ndimage
 
 from emotive_core.data.esim import EsimConfig, EventSimulator
+from emotive_core.data.labels import occluded_at_end, surface_edges
 from emotive_core.data.sample import Sample
 from emotive_core.errors import EmotiveError
 from emotive_core.events import EVENT_DTYPE, slice_time
@@ -530,22 +531,9 @@ class Scene:
         with np.errstate(divide="ignore", invalid="ignore"):
             mid = np.where(valid.ravel(), z1 / lam, 1.0).astype(np.float32).reshape(h, w)
         sid_map = np.where(hit, sid, -1).reshape(h, w)
-        # Paper (supp., motion in depth): labels near object boundaries are masked. We mask
-        # `boundary_px` around every change of surface (objects, facades, backdrop) and points
-        # hidden by another surface at t0 + dt where they land inside the image.
-        edge = np.zeros((h, w), dtype=bool)
-        edge[:, 1:] |= sid_map[:, 1:] != sid_map[:, :-1]
-        edge[:, :-1] |= sid_map[:, 1:] != sid_map[:, :-1]
-        edge[1:, :] |= sid_map[1:, :] != sid_map[:-1, :]
-        edge[:-1, :] |= sid_map[1:, :] != sid_map[:-1, :]
-        if cfg.boundary_px > 1:
-            edge = ndimage.binary_dilation(edge, np.ones((3, 3), bool), iterations=cfg.boundary_px - 1)
+        edge = surface_edges(sid_map, cfg.boundary_px)  # labels.py: the paper's boundary masking
         sid1 = self.intersect(np.array([t0 + dt]))[0][0].reshape(h, w)
-        xt = np.rint(self.px.reshape(h, w) + flow[0]).astype(np.int64)
-        yt = np.rint(self.py.reshape(h, w) + flow[1]).astype(np.int64)
-        inside = valid & (xt >= 0) & (xt < w) & (yt >= 0) & (yt < h)
-        occluded = np.zeros((h, w), dtype=bool)
-        occluded[inside] = sid1[yt[inside], xt[inside]] != sid_map[inside]
+        occluded = occluded_at_end(sid_map, sid1, flow, valid)
         if cfg.flow_in_frame_only:
             valid = inside_frame(flow, valid)
         mid_valid = valid & ~edge & ~occluded & np.isfinite(mid) & (mid > 0)
@@ -830,12 +818,12 @@ class SyntheticSequence:
 
 
 def simulate_scene_events(
-    scene: Scene, rng: np.random.Generator, *, chunk_pixels: int = 200_000
+    scene: Scene, rng: np.random.Generator, *, chunk_pixels: int = 200_000, esim: EsimConfig | None = None
 ) -> np.ndarray:
-    """Render `scene` at config.render_hz over [0, duration_us] and run ESIM; add the condition's
-    background noise and rain streaks. Sorted EVENT_DTYPE events in [0, duration_us)."""
+    """Render `scene` at config.render_hz over [0, duration_us] and run ESIM (`esim`, default: the
+    condition's); add its noise and the rain streaks. Sorted EVENT_DTYPE events in [0, duration_us)."""
     cfg, cond = scene.config, scene.condition
-    esim = EsimConfig(
+    esim = esim or EsimConfig(
         contrast_pos=cond.contrast,
         contrast_neg=cond.contrast,
         threshold_sigma=cond.threshold_sigma,
@@ -872,6 +860,7 @@ def generate_sequence(
     name: str = "seq",
     *,
     scene: Scene | None = None,
+    esim: EsimConfig | None = None,
 ) -> SyntheticSequence:
     """Generate one sequence of `n_samples` consecutive windows (sample i starts at (i + 1) * window_us,
     so its previous window is [i * window_us, (i + 1) * window_us)). Deterministic per seed."""
@@ -882,7 +871,7 @@ def generate_sequence(
     duration = (n_samples + 1) * config.window_us
     if scene is None:
         scene = sample_scene(config, cond, duration, rng)
-    events = simulate_scene_events(scene, rng)
+    events = simulate_scene_events(scene, rng, esim=esim)
     labels = []
     for i in range(n_samples):
         t0 = (i + 1) * config.window_us

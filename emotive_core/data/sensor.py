@@ -1,0 +1,161 @@
+"""Sensor-like event simulation settings, randomised per sequence (ESIM / v2e noise models).
+
+`sample_sensor` draws one `SensorModel` from `SensorRanges`: a sensor size from `SENSOR_SIZES`
+(240 x 180 to 1280 x 720), a target event rate (log-uniform, 0.05 to 5 M ev/s), ON / OFF
+threshold asymmetry, per-pixel threshold mismatch, refractory period, background activity and
+hot pixels. `calibrate_contrast` turns the target rate into the nominal contrast threshold of one
+scene: the events of a pixel over a short interval are about |delta log I| / C, so
+C = (summed |d log I / dt| over the sensor) / rate, measured on a few pilot frame pairs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from emotive_core.data.esim import EsimConfig
+from emotive_core.errors import EmotiveError
+
+#: (height, width) of common event sensors: DAVIS240, DAVIS346, VGA (Gen3 / DVXplorer-like), HD (Gen4).
+SENSOR_SIZES: tuple[tuple[int, int], ...] = ((180, 240), (260, 346), (480, 640), (720, 1280))
+
+
+class SensorError(EmotiveError):
+    """Bad sensor-model ranges or calibration input."""
+
+
+def _check_range(name: str, lo_hi: tuple[float, float], low: float = 0.0) -> None:
+    lo, hi = lo_hi
+    if not low <= lo <= hi or not math.isfinite(hi):
+        raise SensorError(f"SensorRanges.{name}: need {low} <= low <= high < inf, got {lo_hi}")
+
+
+@dataclass(frozen=True)
+class SensorRanges:
+    """Ranges (low, high) the per-sequence sensor model is drawn from (log-uniform where noted).
+
+    event_rate_mevs: target event rate, M events / s (log-uniform).
+    contrast: the calibrated nominal threshold is clipped to this (log-intensity units).
+    on_off_ratio: C_on / C_off (log-uniform). sigma_frac: threshold mismatch std / C.
+    refractory_us: (log-uniform). noise_rate_hz: background activity per pixel (log-uniform).
+    hot_pixel_fraction: fraction of hot pixels. hot_pixel_rate_hz: per hot pixel (log-uniform).
+    """
+
+    event_rate_mevs: tuple[float, float] = (0.05, 5.0)
+    contrast: tuple[float, float] = (0.05, 1.0)
+    on_off_ratio: tuple[float, float] = (0.8, 1.25)
+    sigma_frac: tuple[float, float] = (0.0, 0.2)
+    refractory_us: tuple[float, float] = (5.0, 500.0)
+    noise_rate_hz: tuple[float, float] = (0.01, 5.0)
+    hot_pixel_fraction: tuple[float, float] = (0.0, 2e-4)
+    hot_pixel_rate_hz: tuple[float, float] = (50.0, 2000.0)
+
+    def __post_init__(self) -> None:
+        for name in (
+            "event_rate_mevs",
+            "contrast",
+            "on_off_ratio",
+            "refractory_us",
+            "noise_rate_hz",
+            "hot_pixel_rate_hz",
+        ):
+            _check_range(name, getattr(self, name), low=1e-12)
+        _check_range("sigma_frac", self.sigma_frac)
+        _check_range("hot_pixel_fraction", self.hot_pixel_fraction)
+        if self.hot_pixel_fraction[1] > 1.0:
+            raise SensorError(f"SensorRanges.hot_pixel_fraction: must be <= 1, got {self.hot_pixel_fraction}")
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """One drawn sensor: size (H, W), target rate (ev / s) and the noise part of its ESIM settings
+    (the nominal contrast comes from `calibrate_contrast`)."""
+
+    size: tuple[int, int]
+    event_rate_evs: float
+    contrast_range: tuple[float, float]
+    on_off_ratio: float
+    sigma_frac: float
+    refractory_us: float
+    noise_rate_hz: float
+    hot_pixel_fraction: float
+    hot_pixel_rate_hz: float
+
+    def esim_config(self, contrast: float) -> EsimConfig:
+        """ESIM settings at nominal threshold `contrast` (geometric mean of C_on and C_off), clipped
+        to the model's contrast range."""
+        c = float(np.clip(contrast, *self.contrast_range))
+        r = math.sqrt(self.on_off_ratio)
+        return EsimConfig(
+            contrast_pos=c * r,
+            contrast_neg=c / r,
+            threshold_sigma=self.sigma_frac * c,
+            refractory_us=self.refractory_us,
+            noise_rate_hz=self.noise_rate_hz,
+            hot_pixel_fraction=self.hot_pixel_fraction,
+            hot_pixel_rate_hz=self.hot_pixel_rate_hz,
+        )
+
+    def summary(self) -> dict[str, object]:
+        """Plain-type description for metadata.yaml."""
+        return {
+            "size": list(self.size),
+            "event_rate_evs": self.event_rate_evs,
+            "on_off_ratio": self.on_off_ratio,
+            "sigma_frac": self.sigma_frac,
+            "refractory_us": self.refractory_us,
+            "noise_rate_hz": self.noise_rate_hz,
+            "hot_pixel_fraction": self.hot_pixel_fraction,
+            "hot_pixel_rate_hz": self.hot_pixel_rate_hz,
+        }
+
+
+def _log_uniform(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
+    lo, hi = lo_hi
+    return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+
+
+def sample_sensor(
+    rng: np.random.Generator,
+    ranges: SensorRanges | None = None,
+    size: tuple[int, int] | None = None,
+) -> SensorModel:
+    """Draw a sensor model; `size` fixes the sensor size (else one of SENSOR_SIZES, uniformly)."""
+    r = ranges or SensorRanges()
+    if size is None:
+        size = SENSOR_SIZES[int(rng.integers(len(SENSOR_SIZES)))]
+    return SensorModel(
+        size=(int(size[0]), int(size[1])),
+        event_rate_evs=_log_uniform(rng, r.event_rate_mevs) * 1e6,
+        contrast_range=r.contrast,
+        on_off_ratio=_log_uniform(rng, r.on_off_ratio),
+        sigma_frac=float(rng.uniform(*r.sigma_frac)),
+        refractory_us=_log_uniform(rng, r.refractory_us),
+        noise_rate_hz=_log_uniform(rng, r.noise_rate_hz),
+        hot_pixel_fraction=float(rng.uniform(*r.hot_pixel_fraction)),
+        hot_pixel_rate_hz=_log_uniform(rng, r.hot_pixel_rate_hz),
+    )
+
+
+def calibrate_contrast(
+    render_log: Callable[[np.ndarray], np.ndarray],
+    duration_s: float,
+    step_s: float,
+    event_rate_evs: float,
+    pilots: int = 16,
+) -> float:
+    """Nominal threshold C giving about `event_rate_evs` signal events per second:
+    C = mean over `pilots` frame pairs (t, t + step_s) of sum |L(t + step) - L(t)| / step, / rate.
+    `render_log(t [T] s) -> [T, H, W]` log intensity; returns +inf for a still scene."""
+    if not (duration_s > step_s > 0 and event_rate_evs > 0 and pilots >= 1):
+        raise SensorError(
+            f"calibrate_contrast: need duration_s > step_s > 0, rate > 0, pilots >= 1; got "
+            f"{duration_s}, {step_s}, {event_rate_evs}, {pilots}"
+        )
+    t = np.linspace(0.0, duration_s - step_s, pilots)
+    frames = render_log(np.concatenate([t, t + step_s])).astype(np.float64)
+    change = np.abs(frames[pilots:] - frames[:pilots]).sum(axis=(1, 2)).mean() / step_s
+    return float(change / event_rate_evs) if change > 0 else math.inf
