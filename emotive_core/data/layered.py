@@ -17,7 +17,7 @@ Camera frame: x right, y down, z forward (m, s); the world frame is fixed.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -108,6 +108,7 @@ class LayeredRanges:
     layers: tuple[int, int] = (2, 6)
     camera_profile_p: tuple[float, float, float] = (0.1, 0.45, 0.45)  # still, handheld, robot
     still_prob: float = 0.25  # per layer
+    still_scene_prob: float = 0.05  # camera and every layer still (no signal events, noise only)
     speed_px: tuple[float, float] = (0.3, 200.0)
     max_speed_frac: float = 0.6  # speeds are capped at this fraction of the image width per window
     max_camera_speed_mps: tuple[float, float] = (1.5, 5.0)  # hand-held, robot
@@ -389,6 +390,8 @@ def sample_layered_scene(
     and `ranges.layers` moving planes (layers whose corners come nearer than min_depth_m are
     redrawn, up to 10 times, then dropped)."""
     r = ranges or LayeredRanges()
+    if rng.random() < r.still_scene_prob:
+        r = replace(r, camera_profile_p=(1.0, 0.0, 0.0), still_prob=1.0)
     duration_s = duration_us * 1e-6
     zb = _log_uniform(rng, r.background_depth_m)
     profile, camera = sample_camera(rng, config, r, depth_ref_m=math.sqrt(zb * r.layer_depth_m[0]))

@@ -40,6 +40,9 @@ __all__ = [
     "TARGET_KEYS",
 ]
 
+#: offset draws per crop when `AugmentConfig.crop_min_events` is set (choice: bounds the cost)
+CROP_TRIES = 8
+
 #: keys of the ground-truth part of a collated batch (everything else goes to the network).
 TARGET_KEYS = ("flow", "flow_valid", "mid", "mid_valid", "flow_at", "flow_at_valid", "flow_at_tau")
 
@@ -50,10 +53,14 @@ class LoaderError(EmotiveError):
 
 @dataclass
 class AugmentConfig:
-    """Training augmentation. `crop`: (height, width) of a random crop in pixels, or None;
-    `hflip` / `vflip`: probability of a left-right / up-down flip."""
+    """Training augmentation. `crop`: (height, width) of a random crop in pixels, or None (crops of
+    larger frames keep the sensor's pixel scale: speeds in px and events per pixel of the real
+    size); `crop_min_events`: redraw the crop offset (up to CROP_TRIES draws, keeping the one with
+    the most events) until the crop holds at least this many events of the current window (0 = any
+    crop); `hflip` / `vflip`: probability of a left-right / up-down flip."""
 
     crop: tuple[int, int] | None = None
+    crop_min_events: int = 0
     hflip: float = 0.0
     vflip: float = 0.0
 
@@ -63,6 +70,9 @@ class AugmentConfig:
             if len(c) != 2 or min(c) < 8:
                 raise LoaderError(f"augment.crop must be (height, width) >= 8 px, got {self.crop}")
             self.crop = (c[0], c[1])
+        if int(self.crop_min_events) < 0:
+            raise LoaderError(f"augment.crop_min_events must be >= 0, got {self.crop_min_events}")
+        self.crop_min_events = int(self.crop_min_events)
         for name in ("hflip", "vflip"):
             p = float(getattr(self, name))
             if not 0.0 <= p <= 1.0:
@@ -73,9 +83,10 @@ class AugmentConfig:
     def from_dict(cls, data: Mapping[str, Any] | None) -> AugmentConfig:
         """From a config mapping (keys `crop`, `hflip`, `vflip`); unknown keys raise LoaderError."""
         data = dict(data or {})
-        unknown = sorted(set(data) - {"crop", "hflip", "vflip"})
+        known = {"crop", "crop_min_events", "hflip", "vflip"}
+        unknown = sorted(set(data) - known)
         if unknown:
-            raise LoaderError(f"unknown augment keys {unknown}; known: ['crop', 'hflip', 'vflip']")
+            raise LoaderError(f"unknown augment keys {unknown}; known: {sorted(known)}")
         return cls(**data)
 
 
@@ -200,6 +211,22 @@ def augment_sample(sample: Sample, aug: AugmentConfig, rng: np.random.Generator)
             raise LoaderError(f"augment.crop {aug.crop} is larger than the sensor (H, W) = ({H}, {W})")
         y0 = int(rng.integers(0, H - ch + 1))
         x0 = int(rng.integers(0, W - cw + 1))
+        if aug.crop_min_events > 0:
+            ev = sample.events_curr
+            best, best_n = (y0, x0), -1
+            for _ in range(CROP_TRIES):
+                n = int(
+                    np.count_nonzero(
+                        (ev["y"] >= y0) & (ev["y"] < y0 + ch) & (ev["x"] >= x0) & (ev["x"] < x0 + cw)
+                    )
+                )
+                if n > best_n:
+                    best, best_n = (y0, x0), n
+                if n >= aug.crop_min_events:
+                    break
+                y0 = int(rng.integers(0, H - ch + 1))
+                x0 = int(rng.integers(0, W - cw + 1))
+            y0, x0 = best
         sample = crop_sample(sample, y0, x0, ch, cw)
     if aug.hflip > 0 and rng.random() < aug.hflip:
         sample = flip_sample(sample, horizontal=True)

@@ -108,9 +108,8 @@ def make_natural_texture(rng: np.random.Generator, size: int, kind: str | None =
     if kind is None:
         kind = str(rng.choice(TEXTURE_KINDS))
     if kind == "dead_leaves":
-        return dead_leaves(
-            rng, size, r_min=float(rng.uniform(1.0, 3.0)), r_max=size / float(rng.uniform(3, 8))
-        )
+        r_max = size / float(rng.uniform(3.0, 8.0))
+        return dead_leaves(rng, size, r_min=min(float(rng.uniform(1.0, 3.0)), r_max / 2.0), r_max=r_max)
     if kind == "fractal":
         return fractal_noise(rng, size, float(rng.uniform(0.8, 2.0)))
     if kind == "edges":
