@@ -5,7 +5,8 @@
 threshold asymmetry, per-pixel threshold mismatch, refractory period, background activity and
 hot pixels. `calibrate_contrast` turns the target rate into the nominal contrast threshold of one
 scene: the events of a pixel over a short interval are about |delta log I| / C, so
-C = (summed |d log I / dt| over the sensor) / rate, measured on a few pilot frame pairs.
+C = (summed |d log I / dt| over the sensor) / rate on a few pilot frame runs, then corrected by
+running ESIM on those frames.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from emotive_core.data.esim import EsimConfig
+from emotive_core.data.esim import EsimConfig, simulate_events
 from emotive_core.errors import EmotiveError
 
 #: (height, width) of common event sensors: DAVIS240, DAVIS346, VGA (Gen3 / DVXplorer-like), HD (Gen4).
@@ -75,7 +76,7 @@ class SensorModel:
     (the nominal contrast comes from `calibrate_contrast`)."""
 
     size: tuple[int, int]
-    event_rate_evs: float
+    event_rate_evs: float  # target signal events per second on this size
     contrast_range: tuple[float, float]
     on_off_ratio: float
     sigma_frac: float
@@ -123,13 +124,18 @@ def sample_sensor(
     ranges: SensorRanges | None = None,
     size: tuple[int, int] | None = None,
 ) -> SensorModel:
-    """Draw a sensor model; `size` fixes the sensor size (else one of SENSOR_SIZES, uniformly)."""
+    """Draw a sensor model: one of SENSOR_SIZES (uniformly) and its event rate. A fixed `size`
+    replaces the drawn one and scales the rate by the pixel counts (same events per pixel)."""
     r = ranges or SensorRanges()
-    if size is None:
-        size = SENSOR_SIZES[int(rng.integers(len(SENSOR_SIZES)))]
+    drawn = SENSOR_SIZES[int(rng.integers(len(SENSOR_SIZES)))]
+    rate = _log_uniform(rng, r.event_rate_mevs) * 1e6
+    if size is not None:
+        rate *= size[0] * size[1] / (drawn[0] * drawn[1])
+    else:
+        size = drawn
     return SensorModel(
         size=(int(size[0]), int(size[1])),
-        event_rate_evs=_log_uniform(rng, r.event_rate_mevs) * 1e6,
+        event_rate_evs=rate,
         contrast_range=r.contrast,
         on_off_ratio=_log_uniform(rng, r.on_off_ratio),
         sigma_frac=float(rng.uniform(*r.sigma_frac)),
@@ -145,17 +151,38 @@ def calibrate_contrast(
     duration_s: float,
     step_s: float,
     event_rate_evs: float,
-    pilots: int = 16,
+    pilots: int = 4,
+    pilot_frames: int = 50,
+    iterations: int = 4,
 ) -> float:
-    """Nominal threshold C giving about `event_rate_evs` signal events per second:
-    C = mean over `pilots` frame pairs (t, t + step_s) of sum |L(t + step) - L(t)| / step, / rate.
-    `render_log(t [T] s) -> [T, H, W]` log intensity; returns +inf for a still scene."""
-    if not (duration_s > step_s > 0 and event_rate_evs > 0 and pilots >= 1):
+    """Nominal threshold C giving about `event_rate_evs` signal events per second.
+
+    `render_log(t [T] s) -> [T, H, W]` log intensity. First estimate: C = sum |dL / dt| / rate over
+    `pilots` runs of `pilot_frames` frames `step_s` apart; then `iterations` corrections
+    C <- C * (ESIM rate on those frames at C, no mismatch / refractory / noise) / target, since
+    hysteresis (sub-threshold residue lost at every reversal) makes ESIM fire less than
+    sum |dL| / C. Returns +inf for a still scene."""
+    if not (duration_s > step_s > 0 and event_rate_evs > 0 and pilots >= 1 and pilot_frames >= 2):
         raise SensorError(
-            f"calibrate_contrast: need duration_s > step_s > 0, rate > 0, pilots >= 1; got "
-            f"{duration_s}, {step_s}, {event_rate_evs}, {pilots}"
+            f"calibrate_contrast: need duration_s > step_s > 0, rate > 0, pilots >= 1, pilot_frames >= 2;"
+            f" got {duration_s}, {step_s}, {event_rate_evs}, {pilots}, {pilot_frames}"
         )
-    t = np.linspace(0.0, duration_s - step_s, pilots)
-    frames = render_log(np.concatenate([t, t + step_s])).astype(np.float64)
-    change = np.abs(frames[pilots:] - frames[:pilots]).sum(axis=(1, 2)).mean() / step_s
-    return float(change / event_rate_evs) if change > 0 else math.inf
+    span = (pilot_frames - 1) * step_s
+    starts = np.linspace(0.0, max(duration_s - span, 0.0), pilots)
+    runs = [render_log(t0 + step_s * np.arange(pilot_frames)).astype(np.float64) for t0 in starts]
+    change = sum(float(np.abs(np.diff(r, axis=0)).sum()) for r in runs) / (pilots * span)
+    if not change > 0:
+        return math.inf
+    c = change / event_rate_evs
+    times_us = step_s * 1e6 * np.arange(pilot_frames)
+    for _ in range(iterations):
+        if c < 1e-3:  # far below any sensor's threshold (the model clips it anyway)
+            break
+        cfg = EsimConfig(
+            contrast_pos=c, contrast_neg=c, threshold_sigma=0.0, min_contrast=1e-6, refractory_us=0.0
+        )
+        fired = sum(simulate_events(r, times_us, cfg, rng=0).size for r in runs) / (pilots * span)
+        if fired == 0:
+            break
+        c *= fired / event_rate_evs
+    return float(c)
