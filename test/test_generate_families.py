@@ -181,3 +181,15 @@ def test_crop_min_events_prefers_crops_with_events() -> None:
     p = 14 / 51
     assert hits(AugmentConfig(crop=(10, 10))) == pytest.approx(p, abs=0.08)
     assert hits(AugmentConfig(crop=(10, 10), crop_min_events=1)) == pytest.approx(1 - (1 - p) ** 8, abs=0.05)
+
+
+def test_mix_training_config_differs_from_the_default_recipe_only_in_its_data() -> None:
+    from emotive_core.train import TrainConfig
+
+    mix, small = TrainConfig.from_yaml("train_cpu_mix"), TrainConfig.from_yaml("train_cpu_small")
+    assert (mix.model, mix.optim, mix.loss, mix.run) == (small.model, small.optim, small.loss, small.run)
+    aug = AugmentConfig.from_dict(mix.data.augment)
+    assert aug.crop == (96, 128) and aug.crop_min_events > 0
+    assert min(h for h, _ in sensor.SENSOR_SIZES) >= aug.crop[0]  # every sensor size can be cropped
+    assert min(w for _, w in sensor.SENSOR_SIZES) >= aug.crop[1]
+    assert mix.data.generate["family"] == "mix" and mix.data.generate["noise"] == "sensor"
