@@ -45,7 +45,7 @@ def _vec(v: object = (0.0, 0.0, 0.0)) -> np.ndarray:
     return np.asarray(v, dtype=np.float64).reshape(3)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # array fields: compared by identity
 class RigidMotion:
     """World pose of a body at time t (s): X_world = R(t) X_body + p(t), with
     R(t) = exp([r(t)]_x) R_base (R_base = exp([rot_base]_x)), and
