@@ -116,12 +116,13 @@ def test_sensor_draws_cover_the_ranges() -> None:
     assert draws[0].esim_config(50.0).contrast_pos == pytest.approx(
         r.contrast[1] * math.sqrt(draws[0].on_off_ratio)
     )
-    fixed = [sample_sensor(np.random.default_rng(i), size=(20, 30)) for i in range(3)]
-    for i, d in enumerate(fixed):  # same draw, rate scaled to the fixed size's pixel count
+    for i in range(3):  # a fixed size keeps the draw; below 240 x 180 the rate scales with the pixels
         real = sample_sensor(np.random.default_rng(i))
-        assert d.size == (20, 30)
-        assert d.event_rate_evs == pytest.approx(real.event_rate_evs * 600 / (real.size[0] * real.size[1]))
-        assert d.noise_rate_hz == real.noise_rate_hz
+        small = sample_sensor(np.random.default_rng(i), size=(20, 30))
+        vga = sample_sensor(np.random.default_rng(i), size=(480, 640))
+        assert small.size == (20, 30) and small.noise_rate_hz == real.noise_rate_hz
+        assert small.event_rate_evs == pytest.approx(real.event_rate_evs * 600 / (180 * 240))
+        assert vga.event_rate_evs == real.event_rate_evs
     with pytest.raises(SensorError, match="event_rate_mevs"):
         SensorRanges(event_rate_mevs=(5.0, 1.0))
 

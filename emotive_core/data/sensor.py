@@ -124,15 +124,17 @@ def sample_sensor(
     ranges: SensorRanges | None = None,
     size: tuple[int, int] | None = None,
 ) -> SensorModel:
-    """Draw a sensor model: one of SENSOR_SIZES (uniformly) and its event rate. A fixed `size`
-    replaces the drawn one and scales the rate by the pixel counts (same events per pixel)."""
+    """Draw a sensor model: one of SENSOR_SIZES (uniformly) and its event rate (ranges.event_rate_mevs
+    holds for any size within SENSOR_SIZES' pixel counts). A fixed `size` replaces the drawn one;
+    outside those pixel counts the rate is scaled by pixels / nearest bound (same events per pixel)."""
     r = ranges or SensorRanges()
     drawn = SENSOR_SIZES[int(rng.integers(len(SENSOR_SIZES)))]
     rate = _log_uniform(rng, r.event_rate_mevs) * 1e6
-    if size is not None:
-        rate *= size[0] * size[1] / (drawn[0] * drawn[1])
-    else:
+    if size is None:
         size = drawn
+    counts = [h * w for h, w in SENSOR_SIZES]
+    n = size[0] * size[1]
+    rate *= n / min(max(n, min(counts)), max(counts))
     return SensorModel(
         size=(int(size[0]), int(size[1])),
         event_rate_evs=rate,
