@@ -141,3 +141,17 @@ def test_calibrated_threshold_gives_the_target_rate(target: float) -> None:
     ev = simulate_events(render(times), times * 1e6, EsimConfig(c, c, 0.0, 1e-6, 0.0), rng=0)
     assert ev.size / dur_s == pytest.approx(target, rel=0.15)
     assert calibrate_contrast(lambda t: np.zeros((len(t), 2, 2)), 1.0, 0.01, 1e5) == math.inf
+
+
+def test_random_start_puts_references_within_the_thresholds() -> None:
+    cfg = EsimConfig(contrast_pos=0.3, contrast_neg=0.1, threshold_sigma=0.0, random_start=True)
+    sim = EventSimulator((50, 80), cfg, rng=1)
+    frame = np.zeros((50, 80))
+    sim.reset(frame, 0.0)
+    offset = frame.ravel() - sim._ref  # d = L - ref
+    assert offset.min() > -0.1 and offset.max() < 0.3
+    assert offset.mean() == pytest.approx(0.1, abs=0.01)  # uniform on (-0.1, 0.3)
+    assert sim.step(frame, 10.0).size == 0
+    # a small uniform rise now fires the pixels that sat close to their ON threshold
+    ev = sim.step(frame + 0.15, 20.0)
+    assert ev.size / frame.size == pytest.approx(0.15 / 0.4, abs=0.02) and np.all(ev["p"] == 1)

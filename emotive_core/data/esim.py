@@ -36,6 +36,9 @@ class EsimConfig:
     noise_rate_hz: background activity per pixel (events per second, both polarities).
     hot_pixel_fraction: fraction of the pixels that are hot (0 = none), drawn once per simulator.
     hot_pixel_rate_hz: event rate of each hot pixel (events per second, one polarity per pixel).
+    random_start: reset() puts each reference uniformly within (-C_off, C_on) below the first frame
+        (a pixel of a running sensor sits anywhere between its thresholds); False: reference =
+        first frame, as ESIM.
     """
 
     contrast_pos: float = 0.2
@@ -46,6 +49,7 @@ class EsimConfig:
     noise_rate_hz: float = 0.0
     hot_pixel_fraction: float = 0.0
     hot_pixel_rate_hz: float = 0.0
+    random_start: bool = False
 
     def __post_init__(self) -> None:
         for name in ("contrast_pos", "contrast_neg", "min_contrast"):
@@ -164,6 +168,8 @@ class EventSimulator:
         """Start (or restart) at `log_frame` [H, W] at time `t_us`: references = that frame."""
         flat = self._frame(log_frame)
         self._ref = flat.copy()
+        if self.config.random_start:  # offset d = L - ref uniform in (-C_off, C_on): no event yet
+            self._ref -= 0.999 * self.rng.uniform(-self.c_neg, self.c_pos)
         self._prev = flat.copy()
         self._last[:] = -np.inf
         self._t = float(t_us)

@@ -5,8 +5,8 @@
 threshold asymmetry, per-pixel threshold mismatch, refractory period, background activity and
 hot pixels. `calibrate_contrast` turns the target rate into the nominal contrast threshold of one
 scene: the events of a pixel over a short interval are about |delta log I| / C, so
-C = (summed |d log I / dt| over the sensor) / rate on a few pilot frame runs, then corrected by
-running ESIM on those frames.
+C = (summed |d log I / dt| over the sensor) / rate bounds it from above on a few pilot frame
+runs; bisection against ESIM on those runs (started in steady state) finds it.
 """
 
 from __future__ import annotations
@@ -98,6 +98,7 @@ class SensorModel:
             noise_rate_hz=self.noise_rate_hz,
             hot_pixel_fraction=self.hot_pixel_fraction,
             hot_pixel_rate_hz=self.hot_pixel_rate_hz,
+            random_start=True,
         )
 
     def summary(self) -> dict[str, object]:
@@ -148,6 +149,15 @@ def sample_sensor(
     )
 
 
+def _pilot_rate(runs: list[np.ndarray], step_us: float, c: float) -> float:
+    """ESIM signal events per second over the pilot runs at threshold c (no mismatch, refractory
+    or noise; references started in steady state, as the sequences are)."""
+    cfg = EsimConfig(c, c, threshold_sigma=0.0, min_contrast=1e-9, refractory_us=0.0, random_start=True)
+    times = step_us * np.arange(runs[0].shape[0])
+    fired = sum(simulate_events(r, times, cfg, rng=0).size for r in runs)
+    return fired / (len(runs) * float(times[-1]) * 1e-6)
+
+
 def calibrate_contrast(
     render_log: Callable[[np.ndarray], np.ndarray],
     duration_s: float,
@@ -155,15 +165,14 @@ def calibrate_contrast(
     event_rate_evs: float,
     pilots: int = 4,
     pilot_frames: int = 50,
-    iterations: int = 4,
+    iterations: int = 8,
 ) -> float:
     """Nominal threshold C giving about `event_rate_evs` signal events per second.
 
-    `render_log(t [T] s) -> [T, H, W]` log intensity. First estimate: C = sum |dL / dt| / rate over
-    `pilots` runs of `pilot_frames` frames `step_s` apart; then `iterations` corrections
-    C <- C * (ESIM rate on those frames at C, no mismatch / refractory / noise) / target, since
-    hysteresis (sub-threshold residue lost at every reversal) makes ESIM fire less than
-    sum |dL| / C. Returns +inf for a still scene."""
+    `render_log(t [T] s) -> [T, H, W]` log intensity, rendered for `pilots` runs of `pilot_frames`
+    frames `step_s` apart. Every event needs C of log change, so C0 = sum |dL / dt| / rate is an
+    upper bound; C is then found by `iterations` bisection steps in log C on [C0 / 100, C0] against
+    the ESIM rate of the runs (`_pilot_rate`). Returns +inf for a still scene."""
     if not (duration_s > step_s > 0 and event_rate_evs > 0 and pilots >= 1 and pilot_frames >= 2):
         raise SensorError(
             f"calibrate_contrast: need duration_s > step_s > 0, rate > 0, pilots >= 1, pilot_frames >= 2;"
@@ -175,16 +184,11 @@ def calibrate_contrast(
     change = sum(float(np.abs(np.diff(r, axis=0)).sum()) for r in runs) / (pilots * span)
     if not change > 0:
         return math.inf
-    c = change / event_rate_evs
-    times_us = step_s * 1e6 * np.arange(pilot_frames)
+    lo, hi = math.log(change / event_rate_evs / 100.0), math.log(change / event_rate_evs)
     for _ in range(iterations):
-        if c < 1e-3:  # far below any sensor's threshold (the model clips it anyway)
-            break
-        cfg = EsimConfig(
-            contrast_pos=c, contrast_neg=c, threshold_sigma=0.0, min_contrast=1e-6, refractory_us=0.0
-        )
-        fired = sum(simulate_events(r, times_us, cfg, rng=0).size for r in runs) / (pilots * span)
-        if fired == 0:
-            break
-        c *= fired / event_rate_evs
-    return float(c)
+        mid = 0.5 * (lo + hi)
+        if _pilot_rate(runs, step_s * 1e6, math.exp(mid)) > event_rate_evs:
+            lo = mid
+        else:
+            hi = mid
+    return float(math.exp(0.5 * (lo + hi)))
