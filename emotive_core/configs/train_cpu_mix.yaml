@@ -13,6 +13,10 @@
 # 1280 x 720 quarter, or generate it on a bigger machine. Training costs the same per step as
 # train_cpu_small (same crop size); validation runs on full frames (val_samples kept small).
 # Not yet run to completion: this file and the command are the recipe for issue 13 part 2.
+# Smoke run only (2026-12-15, 2-core machine at load ~9, 1 thread): 6 x 4 samples generated at 240 x 180
+# (--family mix --noise sensor --sensor-size fixed --height 180 --width 240 --hfov-deg 70, 121 s),
+# --steps 200: 341 s (1.7 s / step); mean loss over steps 1-40 / 121-160 / 161-200: 106 / 71 / 83,
+# L_mid 0.83 / 0.06 / 0.05, train EPE 7.2 / 5.9 / 6.6 px; val EPE 4.68 px on 2 samples (zero flow 5.17).
 
 model:
   variant: emotive
