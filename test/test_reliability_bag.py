@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -193,18 +194,35 @@ def test_disk_full_one_line_error_nothing_left(tmp_path: Path, target: str) -> N
     assert list(outdir.iterdir()) == []
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
-def test_read_only_output_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    bag = mono_bag(tmp_path / "in", n_packets=5)
+@pytest.fixture
+def read_only_dir(tmp_path: Path) -> Iterator[Path]:
+    """A folder nobody may write into: a read-only tmpfs as root (root ignores mode bits), else 0o555."""
     ro = tmp_path / "ro"
     ro.mkdir()
-    ro.chmod(0o555)
-    try:
-        assert bag_main(["export-events", str(bag), str(ro / "ev.h5"), "--no-progress"]) == 1
-        assert "Permission denied" in capsys.readouterr().err
-        assert list(ro.iterdir()) == []
-    finally:
-        ro.chmod(0o755)
+    if os.geteuid() == 0:
+        if subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(ro)]).returncode:
+            pytest.skip("root, and no read-only tmpfs can be mounted")
+        try:
+            yield ro
+        finally:
+            subprocess.run(["umount", str(ro)], check=True)
+    else:
+        ro.chmod(0o555)
+        try:
+            yield ro
+        finally:
+            ro.chmod(0o755)
+
+
+@pytest.mark.parametrize("name", ["ev.h5", "ev.npz"])
+def test_read_only_output_one_line_error(
+    tmp_path: Path, read_only_dir: Path, name: str, capsys: pytest.CaptureFixture
+) -> None:
+    bag = mono_bag(tmp_path / "in", n_packets=5)
+    assert bag_main(["export-events", str(bag), str(read_only_dir / name), "--no-progress"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and ("Read-only file system" in err[0] or "Permission denied" in err[0]), err
+    assert list(read_only_dir.iterdir()) == []
 
 
 # -------------------------------------------------------------- 11. one-line OSError / Ctrl-C

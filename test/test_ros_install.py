@@ -194,15 +194,17 @@ def test_launch_file_exposes_every_parameter_and_scopes_discovery(monkeypatch: p
 def _clean_env_run(script: str, cwd: Path, timeout: float) -> subprocess.CompletedProcess:
     """bash `script` in `env -i` with only HOME/PATH: the venv (our stand-in for /opt/ros/jazzy +
     the system-site-packages venv) is activated by the script itself."""
-    env = {
-        "HOME": os.environ.get("HOME", "/root"),
-        "PATH": "/usr/bin:/bin",
-        "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", "0"),
-        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-    }
     return subprocess.run(
-        ["bash", "-c", script], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout
+        ["bash", "-c", script], cwd=cwd, env=_clean_env(), capture_output=True, text=True, timeout=timeout
     )
+
+
+def _clean_env(**extra: str) -> dict[str, str]:
+    """HOME and PATH only, plus the loopback-only DDS profile (no traffic leaves 127.0.0.1)."""
+    from emotive_ros.dds import loopback_env
+
+    base = {"HOME": os.environ.get("HOME", "/root"), "PATH": "/usr/bin:/bin", **extra}
+    return loopback_env(base, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
 
 
 @pytest.mark.skipif(
@@ -246,14 +248,7 @@ def test_colcon_build_and_the_installed_node_in_a_clean_environment(tmp_path: Pa
     # the installed node itself: installed weights and params file, then Ctrl-C -> exit 0
     params = installed / "share" / "emotive_ros" / "config" / "emotive_node.yaml"
     log = tmp_path / "node.log"
-    env = {
-        "HOME": os.environ.get("HOME", "/root"),
-        "PATH": "/usr/bin:/bin",
-        "OMP_NUM_THREADS": "1",
-        "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", "0"),
-        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-        "PYTHONUNBUFFERED": "1",
-    }
+    env = _clean_env(OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     with open(log, "w") as out:
         proc = subprocess.Popen(
             [
