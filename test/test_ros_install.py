@@ -96,10 +96,11 @@ def test_package_xml_declares_every_import_of_the_node() -> None:
     import json
 
     files = [Path(f) for f in json.loads(r.stdout.splitlines()[-1])]
-    own = [f for f in files if ROOT in f.parents and f.suffix == ".py"]
+    own_tops = {"emotive_core", "emotive_ros", "msg_adapters"}
+    # the package's own modules (a venv inside the checkout holds third-party ones)
+    own = [f for f in files if any(ROOT / t in f.parents for t in own_tops) and f.suffix == ".py"]
     assert any(f.name == "node.py" for f in own)
     own.append(ROOT / "launch" / "emotive.launch.py")
-    own_tops = {"emotive_core", "emotive_ros", "msg_adapters"}
     loaded = {f.relative_to(ROOT).with_suffix("").as_posix().replace("/", ".") for f in own}
     assert "msg_adapters.typestore" not in loaded and "msg_adapters.bags" not in loaded
     used: dict[str, str] = {}
