@@ -22,7 +22,7 @@ from torch import Tensor
 
 from emotive_core.errors import EmotiveError
 
-#: Interior knots are kept in `(KNOT_EPS, 1 - KNOT_EPS)` (method-notes, density adaptation).
+#: Interior knots are kept in `(KNOT_EPS, 1 - KNOT_EPS)` (docs/design-choices.md, density adaptation).
 KNOT_EPS = 1e-3
 #: Floor of a softmax weight before renormalisation: keeps the rational denominator > 0 in
 #: float32 when densities are large (softmax of counts underflows to exactly 0 otherwise).

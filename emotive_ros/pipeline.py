@@ -89,7 +89,7 @@ class Predictor(Protocol):
 class PipelineConfig:
     """Windowing and inference settings (times in microseconds)."""
 
-    window_us: int = 100_000  # method-notes "Time and windows": dt = 100 ms
+    window_us: int = 100_000  # paper 4.1: dt = 100 ms (docs/design-choices.md)
     hop_us: int | None = None  # None: = window_us (back-to-back windows)
     publish_empty: bool = False  # empty windows: False = no output, True = zero motion (flow 0, M 1)
     iterations: int | None = None  # GRU iterations; None = the model's default (6)
@@ -168,7 +168,7 @@ class WindowOutput:
 
         Flow from the trajectory (`Motion3D.trajectory`, all taus in one evaluation; a predictor without
         one, e.g. the stand-in, gives `tau * flow`); motion in depth `1 + tau (M - 1)`: Z linear in time,
-        exact for the constant 3D velocity that M itself assumes (method-notes, section 3.4).
+        exact for the constant 3D velocity that M itself assumes (paper section 3.4).
         """
         if k < 1:
             raise PipelineError(f"sub_steps k={k}; expected >= 1")

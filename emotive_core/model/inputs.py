@@ -56,7 +56,7 @@ def prepare_inputs(
 
     events_*: `EVENT_DTYPE` arrays (events outside their window are left out); sensor_size (H, W);
     t_start_us = t0, window_us = dt (us). The spatial branch sees both voxels, the temporal branch
-    the kymograph of the current window (method-notes, "Time and windows"). with_prev=False leaves
+    the kymograph of the current window (docs/design-choices.md, windows). with_prev=False leaves
     `voxel_prev` None (the streaming predictor reuses the previous window's voxel).
     """
     height, width = check_sensor_size(sensor_size)

@@ -10,7 +10,7 @@ from torch import Tensor
 from emotive_core.errors import EmotiveError
 from emotive_core.model.emotive import EmotiveOutput, flow_at, velocity_at
 
-GAMMA = 0.8  # the paper gives no gamma: RAFT's value (method-notes)
+GAMMA = 0.8  # the paper gives no gamma: RAFT's value (docs/design-choices.md)
 LAMBDA_T = 1e-7  # section 3.5
 TIME_GRID = 11  # taus 0, 0.1, ..., 1 for L_t (the paper does not give the grid)
 

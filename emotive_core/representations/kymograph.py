@@ -1,7 +1,7 @@
 """Event Kymograph (paper eq. 2), its temporal sub-blocks and the density map (section 3.3.1).
 
 `K_x(tau, x) = sum_i p_i k(x - x_i) g(tau - t_i | sigma)`, `g(a | sigma) = exp(-(a / sigma)^2)`
-(the paper's form, no 1/2), `K_y` the same over rows. Discretisation (method-notes): the
+(the paper's form, no 1/2), `K_y` the same over rows. Discretisation (docs/design-choices.md): the
 window [t_start, t_end] is cut into `T_k` bins, sampled at the bin centres
 `c + 1/2` (in bins); each event is split linearly between the two nearest centres (bins -1
 and T_k included, so no mass is lost at the window ends) and the histogram is convolved along
