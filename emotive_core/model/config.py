@@ -69,7 +69,7 @@ class ModelConfig:
     # Sec. 3.3.1 weights = softmax(D_s / density_temperature) (paper: no scale, 1). Non-unit NURBS weights
     # cost linear precision, and M is a ratio of derivatives: see docs/design-choices.md for the floor.
     density_temperature: float = 1.0
-    mid_eps: float = 1e-4  # px^2 (full res), regularises M towards 1 where motion is tiny (docs/design-choices.md)
+    mid_eps: float = 1e-4  # px^2 (full res), pulls M towards 1 where motion is tiny (design-choices)
     # Sec. 3.4 / Alg. 1 fuses the views by their mean (default); "lsq" fits M_i - 1 = s tau_i (our option)
     mid_fusion: str = "mean"
     temporal_offset: str = "centres"  # see TEMPORAL_OFFSETS
