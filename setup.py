@@ -38,6 +38,8 @@ setup(
         "rosbags",
         "mcap",
         "mcap-ros2-support",
+        "dv-processing",  # AEDAT 4 recordings (emotive-bag convert events)
+        "faery",  # Event Stream .es recordings
     ],
     zip_safe=False,  # the weights and configs are read as files
     maintainer="emotive_ros developers",
