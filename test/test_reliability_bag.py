@@ -194,6 +194,31 @@ def test_disk_full_one_line_error_nothing_left(tmp_path: Path, target: str) -> N
     assert list(outdir.iterdir()) == []
 
 
+@pytest.mark.parametrize("name", ["ev.h5", "ev.npz"])
+def test_disk_full_enospc_on_a_small_tmpfs(tmp_path: Path, name: str) -> None:
+    """A real full disk (ENOSPC): a 64 kB tmpfs, as root; `.h5` segfaulted at exit on bfdb477."""
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root")
+    bag = mono_bag(tmp_path / "in", n_packets=200, events_per_ms=500)  # 100k events: ~1 MB
+    small = tmp_path / "small"
+    small.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(small)]).returncode:
+        pytest.skip("no tmpfs can be mounted")
+    try:
+        env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+        res = subprocess.run(
+            [*TOOL, "export-events", str(bag), str(small / name), "--no-progress"],
+            env=env, capture_output=True, text=True, timeout=300,
+        )
+        err_lines = [ln for ln in res.stderr.strip().splitlines() if "error" in ln]
+        assert res.returncode == 1, res.stderr
+        assert len(err_lines) == 1 and "No space left on device" in err_lines[0], res.stderr
+        assert "Traceback" not in res.stderr
+        assert list(small.iterdir()) == []
+    finally:
+        subprocess.run(["umount", str(small)], check=True)
+
+
 @pytest.fixture
 def read_only_dir(tmp_path: Path) -> Iterator[Path]:
     """A folder nobody may write into: a read-only tmpfs as root (root ignores mode bits), else 0o555."""
