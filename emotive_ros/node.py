@@ -341,6 +341,8 @@ class EmotiveNode(Node):
                 self._decoding = True
             try:
                 self._on_events(msg, received)
+            except Exception as err:  # never let one message end the decode thread
+                self._bad_packet(err)
             finally:
                 with self._inbox_cond:
                     self._decoding = False

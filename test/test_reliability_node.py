@@ -106,6 +106,31 @@ def test_any_exception_from_one_message_is_dropped_and_counted(node: Any) -> Non
     assert node.diagnostics().level == WARN  # bad packets in the recent past
 
 
+def test_exception_on_the_decode_thread_drops_that_message_and_keeps_decoding(node: Any) -> None:
+    """Packets go through the decode thread (`_queue_events`): a failure anywhere in handling one
+    message (here: the subscriber check) counts it and the thread takes the next message."""
+    calls = {"n": 0}
+    real = node._poll_subscribers
+
+    def flaky() -> None:
+        calls["n"] += 1
+        if calls["n"] == 1:
+            raise RuntimeError("graph query failed")
+        real()
+
+    node._active = False  # every packet goes through the subscriber check
+    node._poll_subscribers = flaky
+    for k in range(3):
+        node._queue_events(mono_packet(k))
+    deadline = time.monotonic() + 10.0
+    while (node._inbox or node._decoding) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert diag(node)["bad_packets"] == "1"
+    assert diag(node)["last_error"] == "RuntimeError: graph query failed"
+    assert node._decoder_thread.is_alive()
+    assert node.pipeline.windower.stats.events_in == 2 * H  # the two later packets were decoded
+
+
 def test_diagnostics_have_bad_packets_seq_resets_last_error(node: Any) -> None:
     node._on_events(mono_packet(0, seq=5))
     node._on_events(mono_packet(1, seq=6))
