@@ -284,23 +284,52 @@ class Emotive:
         input_scale in (0, 1] runs the network on event coordinates scaled by it (faster); outputs are
         upsampled back to `sensor_size` (bilinear, knots/weights nearest) and displacements divided by it.
         """
-        if not 0.0 < float(input_scale) <= 1.0:
-            raise PredictError(f"input_scale={input_scale}; expected in (0, 1]")
-        if int(window_us) <= 0:
-            raise PredictError(f"window_us={window_us}; expected > 0 us")
-        height, width = int(sensor_size[0]), int(sensor_size[1])
-        if t_start_us is None:
-            t_start_us = int(events_curr["t"].min()) if len(events_curr) else 0
-        size = (height, width)
-        if input_scale != 1.0:
-            events_prev, events_curr, size = _scale_events(events_prev, events_curr, size, float(input_scale))
-        inputs = prepare_inputs(events_prev, events_curr, size, int(t_start_us), int(window_us), self.cfg)
+        req = window_request(events_prev, events_curr, sensor_size, t_start_us, window_us, input_scale)
+        inputs = prepare_inputs(req.events_prev, req.events_curr, req.size, req.t0, req.dt, self.cfg)
         batch = {k: v.to(self.device) for k, v in collate([inputs]).items()}
         with torch.inference_mode():
             out = self.net(batch, iters=iters, all_outputs=False)[-1]
-            if size != (height, width):
-                out = _rescale_output(out, (height, width), float(input_scale))
-            return _to_motion(out, int(t_start_us), int(window_us))
+            if req.size != req.sensor_size:
+                out = _rescale_output(out, req.sensor_size, req.scale)
+            return _to_motion(out, req.t0, req.dt)
+
+
+@dataclass(frozen=True)
+class WindowRequest:
+    """A checked predict request: the events on the network's input grid `size` (H, W) (the sensor's
+    `sensor_size` scaled by `scale`), window start `t0` and length `dt` (us)."""
+
+    events_prev: np.ndarray
+    events_curr: np.ndarray
+    sensor_size: tuple[int, int]
+    size: tuple[int, int]
+    scale: float
+    t0: int
+    dt: int
+
+
+def window_request(
+    events_prev: np.ndarray,
+    events_curr: np.ndarray,
+    sensor_size: tuple[int, int],
+    t_start_us: int | None,
+    window_us: int,
+    input_scale: float,
+) -> WindowRequest:
+    """Check `predict`'s arguments (`PredictError`) and scale the events; t0 defaults to the first
+    event of `events_curr` (0 when there is none)."""
+    if not 0.0 < float(input_scale) <= 1.0:
+        raise PredictError(f"input_scale={input_scale}; expected in (0, 1]")
+    if int(window_us) <= 0:
+        raise PredictError(f"window_us={window_us}; expected > 0 us")
+    sensor = (int(sensor_size[0]), int(sensor_size[1]))
+    if t_start_us is None:
+        t_start_us = int(events_curr["t"].min()) if len(events_curr) else 0
+    size = sensor
+    if input_scale != 1.0:
+        events_prev, events_curr, size = _scale_events(events_prev, events_curr, size, float(input_scale))
+    scale, t0, dt = float(input_scale), int(t_start_us), int(window_us)
+    return WindowRequest(events_prev, events_curr, sensor, size, scale, t0, dt)
 
 
 def _scale_events(

@@ -32,10 +32,9 @@ from emotive_core.model.emotive import CoarseState
 from emotive_core.model.inference import (
     Emotive,
     Motion3D,
-    PredictError,
     _rescale_output,
-    _scale_events,
     _to_motion,
+    window_request,
 )
 from emotive_core.model.inputs import collate, prepare_inputs
 from emotive_core.nurbs import Trajectory
@@ -142,18 +141,9 @@ class StreamingEmotive:
         input_scale: float = 1.0,
     ) -> Motion3D:
         """3D motion of `[t0, t0 + window_us)`, as `Emotive.predict` (arguments and outputs alike)."""
-        if not 0.0 < float(input_scale) <= 1.0:
-            raise PredictError(f"input_scale={input_scale}; expected in (0, 1]")
-        if int(window_us) <= 0:
-            raise PredictError(f"window_us={window_us}; expected > 0 us")
-        height, width = int(sensor_size[0]), int(sensor_size[1])
-        if t_start_us is None:
-            t_start_us = int(events_curr["t"].min()) if len(events_curr) else 0
-        t0, dt = int(t_start_us), int(window_us)
-        size = (height, width)
-        if input_scale != 1.0:
-            events_prev, events_curr, size = _scale_events(events_prev, events_curr, size, float(input_scale))
-        key = (size, dt, float(input_scale))
+        req = window_request(events_prev, events_curr, sensor_size, t_start_us, window_us, input_scale)
+        t0, dt, size = req.t0, req.dt, req.size
+        key = (size, dt, req.scale)
         if key != self._key:
             self.reset()
             self._key = key
@@ -161,7 +151,9 @@ class StreamingEmotive:
             self.reset()  # a jump backwards or a gap: start cold
             self._key = key
         cached = self._cache.get(t0 - dt)
-        inputs = prepare_inputs(events_prev, events_curr, size, t0, dt, self.cfg, with_prev=cached is None)
+        inputs = prepare_inputs(
+            req.events_prev, req.events_curr, size, t0, dt, self.cfg, with_prev=cached is None
+        )
         dev = self.model.device
         batch = {k: v.to(dev) for k, v in collate([inputs]).items()}
         fmap_prev = None
@@ -178,8 +170,8 @@ class StreamingEmotive:
                 batch, iters, all_outputs=False, fmap_prev=fmap_prev, free_init=free0
             )
             out = outs[-1]
-            if size != (height, width):
-                out = _rescale_output(out, (height, width), float(input_scale))
+            if size != req.sensor_size:
+                out = _rescale_output(out, req.sensor_size, req.scale)
             motion = _to_motion(out, t0, dt)
         if warm:
             self.stats.warm += 1
