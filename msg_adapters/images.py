@@ -60,6 +60,18 @@ class ImageFormatError(EmotiveError):
     """An image array or Image message that is malformed (shape, size, encoding, step)."""
 
 
+def encoding_layout(encoding: str, what: str = "image") -> tuple[str, int]:
+    """`(numpy base dtype, channels)` of an Image encoding: one of `ENCODINGS`, or `32FC<C>` for any
+    C >= 1 (multi-channel float images such as `~/trajectory`)."""
+    if encoding in ENCODINGS:
+        return ENCODINGS[encoding]
+    if encoding.startswith("32FC") and encoding[4:].isdigit() and int(encoding[4:]) >= 1:
+        return "f4", int(encoding[4:])
+    raise ImageFormatError(
+        f"{what} encoding {encoding!r} is not supported (supported: {', '.join(ENCODINGS)}, 32FC<C>)"
+    )
+
+
 _ROSBAGS_NAMES = {
     "Time": "builtin_interfaces/msg/Time",
     "Header": "std_msgs/msg/Header",
@@ -136,11 +148,7 @@ def image_msg(
     array: np.ndarray, encoding: str, stamp_ns: int, frame_id: str, backend: Backend = "rclpy"
 ) -> Any:
     """sensor_msgs/Image from `[H, W]` or `[H, W, C]` (C matching `encoding`), row-major."""
-    if encoding not in ENCODINGS:
-        raise ImageFormatError(
-            f"image encoding {encoding!r} is not supported (supported: {', '.join(ENCODINGS)})"
-        )
-    base, channels = ENCODINGS[encoding]
+    base, channels = encoding_layout(encoding)
     arr = np.asarray(array)
     if arr.ndim == 2 and channels == 1:
         arr = arr[:, :, None]
@@ -309,11 +317,7 @@ def _data_bytes(data: object) -> np.ndarray:
 def image_to_numpy(msg: Any) -> np.ndarray:
     """Image -> `[H, W]` (1 channel) or `[H, W, C]` in native byte order (a copy)."""
     encoding = str(msg.encoding)
-    if encoding not in ENCODINGS:
-        raise ImageFormatError(
-            f"Image.encoding {encoding!r} is not supported (supported: {', '.join(ENCODINGS)})"
-        )
-    base, channels = ENCODINGS[encoding]
+    base, channels = encoding_layout(encoding, "Image")
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
     if height == 0 or width == 0:
         raise ImageFormatError(f"Image: zero-sized image (height={height}, width={width})")

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from emotive_core.nurbs import Trajectory
-from msg_adapters.images import Backend, ImageFormatError, _bigendian, _data_bytes, _payload, header, make_msg
+from msg_adapters.images import Backend, ImageFormatError, image_msg, image_to_numpy
 
 __all__ = ["TrajectoryImage", "image_to_trajectory", "trajectory_msg"]
 
@@ -56,17 +56,7 @@ def trajectory_msg(
     out[..., 2 : 2 + 2 * n] = ctrl.reshape(2 * n, height, width).transpose(1, 2, 0)
     out[..., 2 + 2 * n : 2 + 2 * n + kn.shape[0]] = kn.transpose(1, 2, 0)
     out[..., channels - n :] = w.transpose(1, 2, 0)
-    return make_msg(
-        backend,
-        "Image",
-        header=header(stamp_ns, frame_id, backend),
-        height=height,
-        width=width,
-        encoding=f"32FC{channels}",
-        is_bigendian=int(_bigendian(out)),
-        step=width * channels * 4,
-        data=_payload(out, backend),
-    )
+    return image_msg(out, f"32FC{channels}", stamp_ns, frame_id, backend)
 
 
 @dataclass
@@ -97,19 +87,12 @@ class TrajectoryImage:
 def image_to_trajectory(msg: Any) -> TrajectoryImage:
     """Decode a `trajectory_msg` Image (rclpy or rosbags) into a `TrajectoryImage`."""
     enc = str(msg.encoding)
-    if not enc.startswith("32FC") or not enc[4:].isdigit():
+    if not enc.startswith("32FC"):
         raise ImageFormatError(f"trajectory Image: encoding {enc!r} is not 32FC<C>")
-    channels, height, width = int(enc[4:]), int(msg.height), int(msg.width)
-    data = _data_bytes(msg.data)
-    if int(msg.step) != width * channels * 4 or data.size != height * width * channels * 4:
-        raise ImageFormatError(
-            f"trajectory Image: {data.size} bytes, step {msg.step} do not fit "
-            f"{height}x{width}x{channels} float32"
-        )
-    arr = data.view(np.dtype("f4").newbyteorder(">" if msg.is_bigendian else "<")).reshape(
-        height, width, channels
-    )
-    arr = arr.astype(np.float32)
+    arr = image_to_numpy(msg).astype(np.float32, copy=False)
+    if arr.ndim == 2:
+        arr = arr[:, :, None]
+    height, width, channels = arr.shape
     degree = int(round(float(arr[0, 0, 0])))
     n = (channels - degree - 3) // 4
     if n < degree + 1 or 4 * n + degree + 3 != channels:
