@@ -199,10 +199,14 @@ class WindowOutput:
         Metric (metres) with depth and K; else depth-normalised (`Z0 = 1`, positions on the unit
         plane) with the CameraInfo K or, lacking one, `nominal_intrinsics`. NaN where depth is unknown.
         """
+        from emotive_core import output_kernels
         from emotive_core.scene_flow import backproject, depth_normalised_scene_flow
 
         H, W = self.job.sensor_size
         K = self.job.K if self.job.K is not None else nominal_intrinsics((H, W))
+        if output_kernels.available():  # one pass into the cloud's float32 block (reference: below)
+            block = output_kernels.scene_flow_block(self.flow, self.motion_in_depth, K, self.job.depth)
+            return block.view(SCENE_FLOW_DTYPE)[..., 0]
         sf = depth_normalised_scene_flow(self.flow, self.motion_in_depth, K).numpy()  # [3, H, W]
         if self.job.depth is None:  # Z0 = 1: the unit-plane rays of K, computed once per K and size
             pos = _unit_rays(K.tobytes(), H, W)

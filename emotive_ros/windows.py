@@ -7,6 +7,12 @@ microseconds, where `t0` is the first event time after the reset. Each emitted
 as soon as an event at or after its end arrives. Memory is bounded: events older than the
 next window's previous window are dropped, and a hard cap on buffered events drops the
 oldest beyond it (counted).
+
+Buffer: one append-only array per segment (`_Buffer`). Each event is copied once into it; windows
+are views into it; a full segment moves its kept tail into a new one (3x the kept events), so the
+copy per event stays about 1.3 (the old re-concatenation per window copied each event about twice,
+~17 ms per window at 5 M ev/s, bench/node_cost.py). A segment is never written below its end, so
+the views of emitted windows stay valid while the windower goes on.
 """
 
 from __future__ import annotations
@@ -81,6 +87,56 @@ class WindowerStats:
     buffered_events: int = 0
 
 
+class _Buffer:
+    """Buffered events `[start, end)` of an append-only segment, kept sorted by `t` on demand."""
+
+    MIN_CAPACITY = 1 << 16  # events
+    GROWTH = 3  # a new segment holds 3x the kept events
+
+    def __init__(self) -> None:
+        self.data = np.empty(0, EVENT_DTYPE)
+        self.start = 0
+        self.end = 0
+        self.in_order = True  # data[start:end] is sorted by t
+
+    def __len__(self) -> int:
+        return self.end - self.start
+
+    def view(self) -> np.ndarray:
+        """The buffered events (a view; sorted by t after `sort`)."""
+        return self.data[self.start : self.end]
+
+    def append(self, events: np.ndarray, in_order: bool, limit: int) -> None:
+        """Copy `events` (EVENT_DTYPE) behind the buffered ones; when the segment is full, a new one
+        of GROWTH x the kept events (at most `limit`, at least what must fit)."""
+        n = len(events)
+        if self.end + n > len(self.data):
+            kept = self.view()
+            need = len(kept) + n
+            fresh = np.empty(max(min(self.GROWTH * need, limit), need, self.MIN_CAPACITY), EVENT_DTYPE)
+            _bytes(fresh)[: kept.nbytes] = _bytes(kept)
+            self.data, self.start, self.end = fresh, 0, len(kept)
+        # byte copies: numpy's field-by-field copy of a structured array is ~30x slower than memcpy
+        size = EVENT_DTYPE.itemsize
+        _bytes(self.data)[self.end * size : (self.end + n) * size] = _bytes(events)
+        self.end += n
+        self.in_order = self.in_order and in_order
+
+    def sort(self) -> np.ndarray:
+        """Sort the buffered events by t (stable), into a new segment: emitted views stay as they were."""
+        if not self.in_order:
+            kept = self.view()
+            fresh = np.empty(len(self.data), EVENT_DTYPE)
+            fresh[: len(kept)] = kept[np.argsort(kept["t"], kind="stable")]
+            self.data, self.start, self.end = fresh, 0, len(kept)
+            self.in_order = True
+        return self.view()
+
+    def drop_before(self, index: int) -> None:
+        """Forget the first `index` buffered events."""
+        self.start += min(max(index, 0), len(self))
+
+
 @dataclass
 class _Grid:
     """Per-epoch state: origin of the hop grid and the next window to emit."""
@@ -88,9 +144,7 @@ class _Grid:
     origin_us: int
     next_index: int
     last_t_us: int
-    chunks: list[np.ndarray] = field(default_factory=list)
-    count: int = 0
-    in_order: bool = True  # the chunks, joined, are sorted by t (no sort needed to consolidate)
+    buffer: _Buffer = field(default_factory=lambda: _Buffer())
 
 
 class EventWindower:
@@ -214,6 +268,11 @@ class EventWindower:
         t = events["t"]
         if self._grid is None:
             self._grid = _Grid(origin_us=int(t[0]), next_index=self.first_index, last_t_us=int(t[0]))
+        last = self._grid.last_t_us
+        if last <= int(t[0]) and int(t[-1]) <= last + self.max_gap_us:  # the usual packet: after the last,
+            c = np.ascontiguousarray(t)  # within max_gap of it; sorted -> no jump (else the full test)
+            if bool((c[1:] >= c[:-1]).all()):
+                return len(events), None, True
         running = np.maximum.accumulate(t)
         before = np.empty_like(running)
         before[0] = self._grid.last_t_us
@@ -238,43 +297,26 @@ class EventWindower:
         grid = self._grid
         assert grid is not None
         keep_from = self.window_bounds(grid.next_index)[0] - self.window_us
-        t = events["t"]
-        late = t < keep_from
-        if late.any():
-            self.stats.late_dropped += int(late.sum())
-            events = events[~late]
-            if len(events) == 0:
-                return
-        grid.chunks.append(events)
-        grid.in_order = grid.in_order and in_order
-        grid.count += len(events)
-        grid.last_t_us = max(grid.last_t_us, int(events["t"].max()))
-        if grid.count > self.max_buffer_events:
-            buf = self._consolidate()
-            excess = len(buf) - self.max_buffer_events
+        if int(events["t"][0]) < keep_from or not in_order:  # sorted chunks after the cut need no mask
+            late = events["t"] < keep_from
+            if late.any():
+                self.stats.late_dropped += int(late.sum())
+                events = events[~late]
+                if len(events) == 0:
+                    return
+        buf = grid.buffer
+        buf.append(events, in_order, limit=2 * self.max_buffer_events)
+        excess = len(buf) - self.max_buffer_events
+        if excess > 0:  # the cap: drop the oldest by time
             self.stats.overflow_dropped += excess
-            grid.chunks = [buf[excess:]]
-            grid.count = self.max_buffer_events
-        self.stats.buffered_events = grid.count
-
-    def _consolidate(self) -> np.ndarray:
-        """Merge the buffered chunks into one time-sorted array (stable for equal times)."""
-        grid = self._grid
-        assert grid is not None
-        if len(grid.chunks) == 1:
-            buf = grid.chunks[0]
-        elif not grid.chunks:
-            buf = np.empty(0, EVENT_DTYPE)
-        else:
-            buf = np.concatenate(grid.chunks)
-        if not grid.in_order:
-            buf = buf[np.argsort(buf["t"], kind="stable")]
-            grid.in_order = True
-        grid.chunks = [buf] if len(buf) else []
-        return buf
+            buf.sort()
+            buf.drop_before(excess)
+        grid.last_t_us = max(grid.last_t_us, int(events["t"].max()))
+        self.stats.buffered_events = len(buf)
 
     def _cut(self, index: int, *, partial: bool = False) -> Window:
-        buf = self._consolidate()
+        assert self._grid is not None
+        buf = self._grid.buffer.sort()
         start, end = self.window_bounds(index)
         i0, i1, i2 = (_first_at_or_after(buf["t"], v) for v in (start - self.window_us, start, end))
         return Window(
@@ -282,7 +324,7 @@ class EventWindower:
             epoch=self.epoch,
             t_start_us=start,
             t_end_us=end,
-            events_prev=buf[i0:i1],  # views: a queued window keeps at most one merged buffer alive
+            events_prev=buf[i0:i1],  # views: a queued window keeps its segment alive
             events_curr=buf[i1:i2],
             partial=partial,
         )
@@ -309,11 +351,13 @@ class EventWindower:
         grid = self._grid
         assert grid is not None
         keep_from = self.window_bounds(grid.next_index)[0] - self.window_us
-        buf = self._consolidate()
-        i = _first_at_or_after(buf["t"], keep_from)
-        grid.chunks = [buf[i:]] if i < len(buf) else []
-        grid.count = len(buf) - i
-        self.stats.buffered_events = grid.count
+        grid.buffer.drop_before(_first_at_or_after(grid.buffer.sort()["t"], keep_from))
+        self.stats.buffered_events = len(grid.buffer)
+
+
+def _bytes(events: np.ndarray) -> np.ndarray:
+    """The bytes of a structured event array (contiguous: a copy where `events` is not)."""
+    return np.ascontiguousarray(events).view(np.uint8)
 
 
 def _first_at_or_after(t: np.ndarray, value: int) -> int:

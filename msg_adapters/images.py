@@ -222,6 +222,10 @@ def flow_to_bgr(flow: np.ndarray, max_flow: float | None = None) -> np.ndarray:
         raise ImageFormatError(f"flow: expected a non-empty [2, H, W] array, got {flow.shape}")
     if max_flow is not None and not max_flow > 0:
         raise ImageFormatError(f"flow visualisation: max_flow must be > 0, got {max_flow}")
+    from emotive_core import output_kernels
+
+    if output_kernels.available():  # one pass (this function's numpy below is its reference)
+        return output_kernels.flow_wheel_bgr(flow, max_flow, _wheel_lut(), _WHEEL_CELLS)
     u = flow[0].astype(np.float32)
     v = flow[1].astype(np.float32)
     bad = ~(np.isfinite(u) & np.isfinite(v))
@@ -251,6 +255,10 @@ def motion_in_depth_to_bgr(
         raise ImageFormatError(f"motion in depth: expected a non-empty [H, W] array, got {mid.shape}")
     if not log_range > 0:
         raise ImageFormatError(f"motion in depth visualisation: log_range must be > 0, got {log_range}")
+    from emotive_core import output_kernels
+
+    if output_kernels.available():  # one pass (the numpy below is its reference)
+        return output_kernels.colour_index_bgr(mid, log_range, _cmap_lut(cmap))
     mid = mid.astype(np.float32, copy=False)
     bad = ~(np.isfinite(mid) & (mid > 0))
     logm = np.log(np.where(bad, np.float32(1.0), mid))

@@ -33,8 +33,9 @@ def test_wheel_and_colours_inside_the_rim_equal_flow_vis() -> None:
 def test_clipped_vectors_take_the_rim_colour_not_a_darker_one() -> None:
     a = np.linspace(-np.pi, np.pi, 37)
     rim = uv_to_rgb(np.cos(a), np.sin(a))
-    for factor in (1.0 + 1e-9, 1.5, 10.0):
-        assert np.array_equal(uv_to_rgb(factor * np.cos(a), factor * np.sin(a)), rim)
+    for factor in (1.0 + 1e-9, 1.5, 10.0):  # equal up to one level (arctan2's last bit can floor apart)
+        clipped = uv_to_rgb(factor * np.cos(a), factor * np.sin(a))
+        assert np.abs(clipped.astype(int) - rim.astype(int)).max() <= 1
     # flow_vis darkens them (x 0.75): the rim pixels of a saturated picture turned dark
     dark = flow_vis.flow_uv_to_colors(1.5 * np.cos(a)[None], 1.5 * np.sin(a)[None])[0]
     assert (dark.astype(int) < rim.astype(int) - 40).any()

@@ -191,3 +191,23 @@ def test_any_chunking_matches_brute_force(steps: list[int], window: int, hop: in
     assert [(x.t_start_us, ts(x.events_prev), ts(x.events_curr)) for x in got] == reference_windows(
         times, window, hop, w.first_index
     )
+
+
+def test_emitted_windows_do_not_change_while_the_stream_goes_on() -> None:
+    """Windows are views of the buffer: later packets (in order, out of order, past a segment's end)
+    must not change an emitted window's events."""
+    w = EventWindower(100, backward_tolerance_us=100)
+    rng = np.random.default_rng(0)
+    kept: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    for k in range(2_000):  # 200 k events (past a 65 k-event segment) in 100 us chunks; every 7th shuffled
+        t = np.arange(k * 100, (k + 1) * 100)
+        if k % 7 == 3:
+            t = rng.permutation(t)
+        chunk = ev(t, x=k % 50)
+        for win in w.push(chunk):
+            kept.append((win.events_prev, win.events_prev.copy(), win.events_curr, win.events_curr.copy()))
+    assert len(kept) == 1_998  # windows 1 .. 1998 (window 0 has no previous; 1999 is still open)
+    for prev, prev0, curr, curr0 in kept:
+        assert np.array_equal(prev, prev0)
+        assert np.array_equal(curr, curr0)
+        assert len(curr) == 100 and np.all(np.diff(curr["t"]) == 1)

@@ -1,0 +1,162 @@
+"""Single-pass builders of the node's per-window output arrays (numba; numpy elsewhere is the reference).
+
+At 640 x 480 every window the node turns flow `[2, H, W]` and motion in depth `[H, W]` into a
+scene-flow point block, a colour-wheel image and a motion-in-depth colour image. Written as chains
+of numpy operations these take 10-20 passes over the image each (~20 ms per window together,
+`bench/node_cost.py`); these kernels take one pass (two for the auto-scaled colour wheel). Each has
+a numpy reference it is tested against: `emotive_core.scene_flow` (the rule, in torch) and
+`msg_adapters.images` (the colour maps).
+
+`available()` is False where numba does not import or `EMOTIVE_NO_NUMBA` is set; callers then take
+their numpy path.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable
+
+import numpy as np
+
+from emotive_core.representations.jit import _jit, numba_disabled
+
+__all__ = ["available", "colour_index_bgr", "flow_wheel_bgr", "scene_flow_block"]
+
+
+def _scene_flow_py(
+    flow: np.ndarray, mid: np.ndarray, kinv: np.ndarray, depth: np.ndarray, out: np.ndarray
+) -> None:
+    H, W = mid.shape
+    with_depth = depth.shape[0] == H
+    for v in range(H):
+        for u in range(W):
+            m = mid[v, u]
+            m1 = m - 1.0
+            a = m1 * u + m * flow[0, v, u]
+            b = m1 * v + m * flow[1, v, u]
+            z = depth[v, u] if with_depth else 1.0
+            for c in range(3):
+                out[v, u, c] = z * (kinv[c, 0] * u + kinv[c, 1] * v + kinv[c, 2])
+                out[v, u, 3 + c] = z * (kinv[c, 0] * a + kinv[c, 1] * b + kinv[c, 2] * m1)
+
+
+def _max_radius_py(flow: np.ndarray) -> float:
+    best = 0.0
+    for v in range(flow.shape[1]):
+        for u in range(flow.shape[2]):
+            fu, fv = flow[0, v, u], flow[1, v, u]
+            r = fu * fu + fv * fv
+            if r > best:  # NaN compares false: non-finite flow never sets the scale
+                best = r
+    return math.sqrt(best) if math.isfinite(best) else 0.0
+
+
+def _flow_wheel_py(flow: np.ndarray, radius: float, lut: np.ndarray, cells: int, out: np.ndarray) -> None:
+    half = np.float32((cells - 1) / 2.0)
+    rad_min = np.float32(radius)
+    inside = half / rad_min  # the scale of every vector shorter than the radius (no sqrt, no division)
+    for v in range(flow.shape[1]):
+        for u in range(flow.shape[2]):
+            fu = np.float32(flow[0, v, u])
+            fv = np.float32(flow[1, v, u])
+            if not (math.isfinite(fu) and math.isfinite(fv)):
+                out[v, u, 0] = out[v, u, 1] = out[v, u, 2] = 0
+                continue
+            r2 = fu * fu + fv * fv
+            scale = inside if r2 <= rad_min * rad_min else half / np.float32(math.sqrt(r2))
+            iu = int(math.floor(np.float32(fu * scale) + half + np.float32(0.5)))  # rint but at exact ties
+            iv = int(math.floor(np.float32(fv * scale) + half + np.float32(0.5)))
+            word = lut[iv * cells + iu]
+            out[v, u, 0] = word & 0xFF
+            out[v, u, 1] = (word >> 8) & 0xFF
+            out[v, u, 2] = (word >> 16) & 0xFF
+
+
+def _colour_index_py(mid: np.ndarray, inv_span: float, lut: np.ndarray, out: np.ndarray) -> None:
+    n = lut.shape[0]
+    k = np.float32(inv_span)
+    for v in range(mid.shape[0]):
+        for u in range(mid.shape[1]):
+            m = np.float32(mid[v, u])
+            if not (math.isfinite(m) and m > 0):
+                out[v, u, 0] = out[v, u, 1] = out[v, u, 2] = 0
+                continue
+            level = (np.float32(0.5) + np.float32(math.log(m)) * k) * np.float32(n)
+            i = int(min(max(level, np.float32(0.0)), np.float32(n - 1)))
+            word = lut[i]
+            out[v, u, 0] = word & 0xFF
+            out[v, u, 1] = (word >> 8) & 0xFF
+            out[v, u, 2] = (word >> 16) & 0xFF
+
+
+class _Compiled:
+    def __init__(self) -> None:
+        self.scene_flow: Callable = _jit(_scene_flow_py)
+        self.max_radius: Callable = _jit(_max_radius_py)
+        self.flow_wheel: Callable = _jit(_flow_wheel_py)
+        self.colour_index: Callable = _jit(_colour_index_py)
+
+
+_LOCK = threading.Lock()
+_COMPILED: _Compiled | None = None
+_FAILED = False
+
+
+def _kernels() -> _Compiled | None:
+    global _COMPILED, _FAILED
+    if numba_disabled() or _FAILED:
+        return None
+    with _LOCK:
+        if _COMPILED is None and not _FAILED:
+            try:
+                _COMPILED = _Compiled()
+            except ImportError:
+                _FAILED = True
+    return _COMPILED
+
+
+def available() -> bool:
+    """True where the numba kernels can be used (numba imports, `EMOTIVE_NO_NUMBA` unset)."""
+    return _kernels() is not None
+
+
+def _need() -> _Compiled:
+    k = _kernels()
+    if k is None:
+        raise RuntimeError("output kernels: numba is unavailable or disabled (check available() first)")
+    return k
+
+
+def scene_flow_block(
+    flow: np.ndarray, mid: np.ndarray, K: np.ndarray, depth: np.ndarray | None
+) -> np.ndarray:
+    """float32 `[H, W, 6]`: point `Z0 K^-1 u~` and displacement `Z0 K^-1((M - 1) u~ + M [O, 0])`.
+
+    flow `[2, H, W]` px, mid `[H, W]`, K `[3, 3]`, depth `[H, W]` m (NaN = unknown) or None (`Z0 = 1`).
+    """
+    H, W = mid.shape
+    out = np.empty((H, W, 6), np.float32)
+    d = np.zeros((0, 0), np.float32) if depth is None else np.ascontiguousarray(depth, np.float32)
+    kinv = np.ascontiguousarray(np.linalg.inv(np.asarray(K, np.float64)))
+    f, m = np.ascontiguousarray(flow, np.float32), np.ascontiguousarray(mid, np.float32)
+    _need().scene_flow(f, m, kinv, d, out)
+    return out
+
+
+def flow_wheel_bgr(flow: np.ndarray, max_flow: float | None, lut: np.ndarray, cells: int) -> np.ndarray:
+    """uint8 `[H, W, 3]` BGR: `msg_adapters.images.flow_to_bgr` in one pass (`lut`: its `_wheel_lut`)."""
+    f = np.ascontiguousarray(flow, np.float32)
+    k = _need()
+    radius = float(max_flow) if max_flow is not None else k.max_radius(f) + 1e-5
+    out = np.empty((f.shape[1], f.shape[2], 3), np.uint8)
+    k.flow_wheel(f, radius, lut, cells, out)
+    return out
+
+
+def colour_index_bgr(mid: np.ndarray, log_range: float, lut: np.ndarray) -> np.ndarray:
+    """uint8 `[H, W, 3]` BGR: `msg_adapters.images.motion_in_depth_to_bgr` in one pass."""
+    m = np.ascontiguousarray(mid, np.float32)
+    out = np.empty((m.shape[0], m.shape[1], 3), np.uint8)
+    _need().colour_index(m, 1.0 / (2.0 * log_range), lut, out)
+    return out
