@@ -226,9 +226,9 @@ REALTIME = Path(__file__).resolve().parents[1] / "config" / "emotive_node_realti
 
 def realtime_params() -> dict:
     """The node parameters of the real-time profile (config/emotive_node_realtime.yaml)."""
-    import yaml
+    from realtime import realtime_settings  # bench/realtime.py
 
-    return yaml.safe_load(REALTIME.read_text())["emotive_node"]["ros__parameters"]
+    return realtime_settings()
 
 
 def main() -> None:

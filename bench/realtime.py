@@ -31,8 +31,8 @@ REALTIME = Path(__file__).resolve().parents[1] / "config" / "emotive_node_realti
 
 
 def realtime_settings() -> dict:
-    """The node parameters of config/emotive_node_realtime.yaml."""
-    return yaml.safe_load(REALTIME.read_text())["emotive_node"]["ros__parameters"]
+    """The node parameters of config/emotive_node_realtime.yaml (its `/**:` section: any node name)."""
+    return yaml.safe_load(REALTIME.read_text())["/**"]["ros__parameters"]
 
 
 def run(seq, precision: str, iters: int | None, scale: float, score: bool = True) -> dict[str, float]:

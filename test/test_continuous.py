@@ -25,7 +25,7 @@ def make_motion(seed: int = 0) -> Motion3D:
     knots, _, keys = uniform_knots_and_weights((H, W), N, P, 6)
     weights = rng.uniform(0.5, 2.0, (N, H, W)).astype(np.float32)
     mid = rng.uniform(0.8, 1.2, (H, W)).astype(np.float32)
-    return Motion3D(
+    return Motion3D.from_arrays(
         flow=ctrl[-1].copy(),
         motion_in_depth=mid,
         control_points=ctrl,

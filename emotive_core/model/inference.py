@@ -7,8 +7,10 @@ Checkpoint layout (a dict of builtins and tensors, read with `torch.load(weights
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,24 +40,68 @@ class PredictError(EmotiveError):
     """Bad arguments to `Emotive.predict` (scale, window, iterations)."""
 
 
-@dataclass
+#: control_points, knots, weights, key_times (see Motion3D)
+TrajectoryArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+@dataclass(eq=False)
 class Motion3D:
     """Dense 3D motion over one window `[t_start_us, t_start_us + window_us)`, sensor `H x W`.
 
     flow `[2, H, W]` float32 px over the window (tau = 1); motion_in_depth `[H, W]` = Z(1)/Z(0);
     trajectory: control_points `[N_c, 2, H, W]` px (P_1 = 0), knots `[m, H, W]`, weights `[N_c, H, W]`,
-    key_times `[N_c, H, W]`, degree; all numpy float32.
+    key_times `[N_c, H, W]`, degree; all numpy float32. The trajectory arrays are made on first use
+    (`trajectory_arrays`, cached): at a reduced input_scale their upsampling to the sensor size cost
+    more than the network (70 ms of 160 at 640x480 / 0.25) and most windows never read them.
     """
 
     flow: np.ndarray
     motion_in_depth: np.ndarray
-    control_points: np.ndarray
-    knots: np.ndarray
-    weights: np.ndarray
-    key_times: np.ndarray
     degree: int
     t_start_us: int
     window_us: int
+    trajectory_arrays: Callable[[], TrajectoryArrays]
+
+    @classmethod
+    def from_arrays(
+        cls,
+        flow: np.ndarray,
+        motion_in_depth: np.ndarray,
+        control_points: np.ndarray,
+        knots: np.ndarray,
+        weights: np.ndarray,
+        key_times: np.ndarray,
+        degree: int,
+        t_start_us: int,
+        window_us: int,
+    ) -> Motion3D:
+        """A Motion3D whose trajectory arrays are given."""
+        arrays = (control_points, knots, weights, key_times)
+        return cls(flow, motion_in_depth, degree, t_start_us, window_us, lambda: arrays)
+
+    @functools.cached_property
+    def _arrays(self) -> TrajectoryArrays:
+        return self.trajectory_arrays()
+
+    @property
+    def control_points(self) -> np.ndarray:
+        """`[N_c, 2, H, W]` px (P_1 = 0)."""
+        return self._arrays[0]
+
+    @property
+    def knots(self) -> np.ndarray:
+        """`[m, H, W]` in [0, 1]."""
+        return self._arrays[1]
+
+    @property
+    def weights(self) -> np.ndarray:
+        """`[N_c, H, W]`."""
+        return self._arrays[2]
+
+    @property
+    def key_times(self) -> np.ndarray:
+        """`[N_c, H, W]` in [0, 1]."""
+        return self._arrays[3]
 
     def trajectory(self) -> Trajectory:
         """The per-pixel NURBS (torch, CPU) with leading dims `[H, W]`."""
@@ -289,9 +335,7 @@ class Emotive:
         batch = {k: v.to(self.device) for k, v in collate([inputs]).items()}
         with torch.inference_mode():
             out = self.net(batch, iters=iters, all_outputs=False)[-1]
-            if req.size != req.sensor_size:
-                out = _rescale_output(out, req.sensor_size, req.scale)
-            return _to_motion(out, req.t0, req.dt)
+            return _to_motion(out, req.t0, req.dt, req.sensor_size, req.scale)
 
 
 @dataclass(frozen=True)
@@ -340,49 +384,57 @@ def _scale_events(
     out = []
     for ev in (prev, curr):
         ev = ev.copy()
-        ev["x"] = np.minimum(np.floor(ev["x"] * scale), small[1] - 1).astype(ev["x"].dtype)
-        ev["y"] = np.minimum(np.floor(ev["y"] * scale), small[0] - 1).astype(ev["y"].dtype)
+        for name, n_in, n_out in (("x", size[1], small[1]), ("y", size[0], small[0])):
+            c = ev[name]
+            top = max(n_in, int(c.max()) + 1 if len(c) else 0)  # coordinates past the sensor clamp too
+            # one gather from a table of the scaled coordinates (the float maths per event cost 30 ms
+            # per 500 k events at 640 x 480)
+            table = np.minimum(np.floor(np.arange(top) * scale), n_out - 1).astype(c.dtype)
+            ev[name] = table[c]
         out.append(ev)
     return out[0], out[1], small
 
 
-def _rescale_output(out: EmotiveOutput, size: tuple[int, int], scale: float) -> EmotiveOutput:
-    """Upsample a low-resolution prediction to `size`; displacements divided by `scale`."""
-
-    def bil(x: Tensor) -> Tensor:
-        return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
-
-    def near(x: Tensor) -> Tensor:
-        return F.interpolate(x, size=size, mode="nearest")
-
-    b, n, _, h, w = out.control_points.shape
-    ctrl = bil(out.control_points.reshape(b, n * 2, h, w)).reshape(b, n, 2, *size) / scale
-    return EmotiveOutput(
-        ctrl,
-        near(out.knots),
-        near(out.weights),
-        near(out.key_times),
-        ctrl[:, -1],
-        bil(out.motion_in_depth),
-        out.degree,
-    )
+def _rescale_output(out: EmotiveOutput, size: tuple[int, int], scale: float) -> tuple[Tensor, Tensor]:
+    """Flow `[B, 2, *size]` and motion in depth `[B, 1, *size]` of a low-resolution prediction, upsampled
+    (bilinear), displacements divided by `scale`; the trajectory: `_UpsampledTrajectory`."""
+    return _bilinear(out.flow, size) / scale, _bilinear(out.motion_in_depth, size)
 
 
-def _to_motion(out: EmotiveOutput, t0: int, dt: int) -> Motion3D:
-    def np32(x: Tensor) -> np.ndarray:
-        return x[0].detach().float().cpu().numpy().astype(np.float32, copy=False)
+def _bilinear(x: Tensor, size: tuple[int, int]) -> Tensor:
+    return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
 
-    return Motion3D(
-        np32(out.flow),
-        np32(out.motion_in_depth)[0],
-        np32(out.control_points),
-        np32(out.knots),
-        np32(out.weights),
-        np32(out.key_times),
-        out.degree,
-        t0,
-        dt,
-    )
+
+def _np32(x: Tensor) -> np.ndarray:
+    return x[0].detach().float().cpu().numpy().astype(np.float32, copy=False)
+
+
+class _UpsampledTrajectory:
+    """The trajectory arrays of a prediction at `size`: control points bilinear / `scale`, knots, weights
+    and key times nearest (at `scale == 1`, as predicted)."""
+
+    def __init__(self, out: EmotiveOutput, size: tuple[int, int], scale: float) -> None:
+        self.out, self.size, self.scale = out, size, scale
+
+    def __call__(self) -> TrajectoryArrays:
+        out, size = self.out, self.size
+        ctrl, knots, weights, keys = out.control_points, out.knots, out.weights, out.key_times
+        if tuple(ctrl.shape[-2:]) != size:
+            with torch.inference_mode():
+                b, n, _, h, w = ctrl.shape
+                ctrl = _bilinear(ctrl.reshape(b, n * 2, h, w), size).reshape(b, n, 2, *size) / self.scale
+                near = (F.interpolate(x, size=size, mode="nearest") for x in (knots, weights, keys))
+                knots, weights, keys = near
+        return _np32(ctrl), _np32(knots), _np32(weights), _np32(keys)
+
+
+def _to_motion(out: EmotiveOutput, t0: int, dt: int, size: tuple[int, int], scale: float) -> Motion3D:
+    """Motion3D at the sensor `size` of a prediction made at `scale` (1: at the sensor size)."""
+    if tuple(out.flow.shape[-2:]) != size:
+        flow, mid = _rescale_output(out, size, scale)
+    else:
+        flow, mid = out.flow, out.motion_in_depth
+    return Motion3D(_np32(flow), _np32(mid)[0], out.degree, t0, dt, _UpsampledTrajectory(out, size, scale))
 
 
 from emotive_core.model.weights import default_checkpoint, model_card  # noqa: E402  (re-exported)

@@ -40,6 +40,8 @@ class ModelInputs:
 def _in_window(events: np.ndarray, t0: int, t1: int) -> np.ndarray:
     """Events with `t0 <= t < t1` (any order); others are left out."""
     t = events["t"]
+    if len(t) == 0 or (int(t.min()) >= t0 and int(t.max()) < t1):
+        return events  # the usual case (a windower's window): no mask, no copy
     return events[(t >= t0) & (t < t1)]
 
 

@@ -32,7 +32,6 @@ from emotive_core.model.emotive import CoarseState
 from emotive_core.model.inference import (
     Emotive,
     Motion3D,
-    _rescale_output,
     _to_motion,
     window_request,
 )
@@ -169,10 +168,7 @@ class StreamingEmotive:
             outs, state = self.model.net.refine(
                 batch, iters, all_outputs=False, fmap_prev=fmap_prev, free_init=free0
             )
-            out = outs[-1]
-            if size != req.sensor_size:
-                out = _rescale_output(out, req.sensor_size, req.scale)
-            motion = _to_motion(out, t0, dt)
+            motion = _to_motion(outs[-1], t0, dt, req.sensor_size, req.scale)
         if warm:
             self.stats.warm += 1
         else:
