@@ -37,6 +37,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -188,12 +189,15 @@ class EmotiveNode(Node):
         self.create_timer(0.1, self._poll_subscribers)
         self._event_sub: Any = None
         self.event_type: str = ""
+        self.event_type_switches = 0  # detect mode: subscriptions switched to a publisher's type
         self._detect_timer = None
         if self._p("event_type"):
             self._subscribe_events(self._p("event_type"))
-        else:
-            self._detect_timer = self.create_timer(DETECT_PERIOD_S, self._detect_event_type)
+        else:  # detect: subscribe at once to the publishers' type, else DEFAULT_EVENT_TYPE; keep watching
             self._detect_event_type()
+            if self._event_sub is None:
+                self._try_subscribe_events(node_params.DEFAULT_EVENT_TYPE)
+            self._detect_timer = self.create_timer(DETECT_PERIOD_S, self._detect_event_type)
         if self._p("camera_info_topic"):
             self.create_subscription(CameraInfo, self._p("camera_info_topic"), self._on_camera_info, AUX_QOS)
         if self._p("depth_topic"):
@@ -284,41 +288,69 @@ class EmotiveNode(Node):
 
     # ---------------------------------------------------------------- inputs
     def _detect_event_type(self) -> None:
-        """Find the event topic's type in the graph; subscribe once it is there.
+        """Detect mode: follow the event topic's publishers' type (node_params.EVENT_TYPE_RULE).
 
-        Polled every `DETECT_PERIOD_S` (DDS cannot hold subscriptions of several types on one
-        topic in one participant, so the type must be known first): packets published before
-        the subscription matches are lost, ~ one poll period after discovery, not 0.5 s."""
-        if self._event_sub is not None:
-            return
+        Polled every `DETECT_PERIOD_S`. Subscribed to a type that no publisher has while a
+        publisher has another known type: switch to that type (logged, counted in diagnostics
+        `event_type_switches`); packets of the new type published before the new subscription
+        matches are lost. DDS cannot hold subscriptions of two types on one topic in one
+        participant, so the old subscription goes first."""
         topic = self.resolve_topic_name(self._p("event_topic"))
-        for name, types in self.get_topic_names_and_types():
-            if name != topic:
-                continue
-            usable = [t for t in types if t in node_params.EVENT_TYPES]
-            if usable:
-                self._subscribe_events(usable[0])
-                return
+        types = sorted({info.topic_type for info in self.get_publishers_info_by_topic(topic)})
+        if not types or self.event_type in types:
+            return
+        usable = [t for t in types if t in node_params.EVENT_TYPES]
+        if not usable:
             self._warn_once(
                 f"type:{types}",
                 f"{topic} carries {types}, none of them an event type ({', '.join(node_params.EVENT_TYPES)})",
             )
+            return
+        if self._event_sub is not None:
+            self.get_logger().info(
+                f"{topic}: the publisher's type is {usable[0]}, not {self.event_type}: switching"
+            )
+            self.destroy_subscription(self._event_sub)
+            self._event_sub = None
+            self.event_type_switches += 1
+            self._restart_stream_for_new_type()
+        self._try_subscribe_events(usable[0])
+
+    def _restart_stream_for_new_type(self) -> None:
+        """After the old-type subscription is gone (executor thread: no packet arrives meanwhile):
+        drop the old type's packets still waiting, wait for the one being decoded, and start a
+        fresh decoder and window epoch, so that the new type's packets do not meet a decoder
+        fixed to the old encoding."""
+        with self._inbox_cond:
+            self._inbox.clear()
+            while self._decoding:
+                self._inbox_cond.wait(0.005)
+            with self._feed_lock:
+                self.pipeline.restart_stream()
+
+    def _try_subscribe_events(self, type_name: str) -> None:
+        """Detect mode: `_subscribe_events`, a refusal by the middleware logged once (the next
+        poll tries again), e.g. another type's publisher on the topic in this very process."""
+        try:
+            self._subscribe_events(type_name)
+        except _rclpy.RCLError as err:  # what rclpy raises for an rcl / rmw failure
+            self._warn_once(f"sub:{type_name}", f"cannot subscribe to the event topic as {type_name}: {err}")
 
     def _subscribe_events(self, type_name: str) -> None:
+        """Subscribe to the event topic as `type_name`; `event_type` is '' if that fails."""
         pkg, _, cls = type_name.split("/")
+        self.event_type = ""
         try:
             msg_cls = getattr(importlib.import_module(f"{pkg}.msg"), cls)
-        except (ImportError, AttributeError) as err:
-            self.get_logger().error(f"cannot import {type_name} for rclpy ({err}); was it built?")
+        except (ImportError, AttributeError) as err:  # said once: detect mode asks again every poll
+            if f"import:{type_name}" not in self._warned:
+                self._warned.add(f"import:{type_name}")
+                self.get_logger().error(f"cannot import {type_name} for rclpy ({err}); was it built?")
             return
         self._event_sub = self.create_subscription(
             msg_cls, self._p("event_topic"), self._queue_events, EVENT_QOS
         )
         self.event_type = type_name
-        if self._detect_timer is not None:
-            self._detect_timer.cancel()
-            self.destroy_timer(self._detect_timer)
-            self._detect_timer = None
         self.get_logger().info(f"subscribed to {self._event_sub.topic_name} ({type_name}, best effort)")
 
     def _queue_events(self, msg: Any) -> None:
@@ -559,6 +591,7 @@ class EmotiveNode(Node):
         values = {
             "event_topic": self._p("event_topic"),
             "event_type": self.event_type or "(waiting for the topic)",
+            "event_type_switches": str(self.event_type_switches),
             "model": self.model_source + (" (RANDOM INIT)" if self.random_init else ""),
             "input_event_rate_hz": f"{rate:.0f}",
             "events_received": str(events),
@@ -588,7 +621,9 @@ class EmotiveNode(Node):
         }
         level, message = DiagnosticStatus.OK, "running"
         recent = self._recent(now, int(values["bad_packets"]))
-        if not self.event_type:
+        if self._event_sub is None or (
+            self._detect_timer is not None and not self._event_sub.get_publisher_count()
+        ):
             level, message = DiagnosticStatus.WARN, "waiting for the event topic"
         elif self.random_init:
             level, message = DiagnosticStatus.WARN, "randomly initialised model"

@@ -57,6 +57,14 @@ class Param:
 
 #: Event message types the node can subscribe to (ROS 2 names).
 EVENT_TYPES: tuple[str, ...] = tuple(sorted(EVENT_KINDS))
+#: What detect mode (`event_type: ''`) subscribes to before a publisher appears: ros-event-camera's.
+DEFAULT_EVENT_TYPE = "event_camera_msgs/msg/EventPacket"
+#: The detect-mode rule in words (the parameter's help; README and docs/design-choices.md say the same).
+EVENT_TYPE_RULE = (
+    f"'' = detect: subscribe at once as {DEFAULT_EVENT_TYPE} (or as the publishers' type if one is "
+    "already there), then follow the publishers: if none has that type and one has another known "
+    "type, switch to it (logged; diagnostics event_type_switches)"
+)
 
 PARAMETERS: tuple[Param, ...] = (
     Param("event_topic", "str", "events", "event input topic, relative to the node's namespace", True),
@@ -64,7 +72,7 @@ PARAMETERS: tuple[Param, ...] = (
         "event_type",
         "str",
         "",
-        "event message type; '' = detect from the graph (the publisher's type)",
+        f"event message type; {EVENT_TYPE_RULE}",
         True,
         choices=("", *EVENT_TYPES),
     ),
