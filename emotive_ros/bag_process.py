@@ -4,9 +4,11 @@ Reads ROS 1 bags and rosbag2 (sqlite3 / mcap) with any supported event message t
 messages go, in bag order, through the same `emotive_ros.pipeline.Pipeline` as the live node
 (event packets -> `feed`, CameraInfo -> `set_intrinsics`, depth -> `set_depth`), and every
 window is processed (offline nothing is dropped for being late), so the outputs equal the live
-node's when it keeps up. Outputs go to the node's topics (`/<node_name>/flow` 32FC2,
-`/motion_in_depth` 32FC1, `/scene_flow` PointCloud2, optional `/flow_vis`, `/mid_vis` bgr8) with
-the node's stamps (window end in ROS time) as header stamps and bag times.
+node's when it keeps up. Outputs go to the live node's topics, `<ns>/<node_name>/flow` 32FC2,
+`.../motion_in_depth` 32FC1, `.../scene_flow` PointCloud2, optional `.../flow_vis`, `.../mid_vis`
+bgr8, where `<ns>` is the namespace the node would run in: by default the event topic's
+(`/event_camera/events` -> `/event_camera/emotive_node/flow`), with the node's stamps (window end
+in ROS time) as header stamps and bag times.
 
 If the input has ground truth topics (`<gt_prefix>/flow`, `/motion_in_depth`, `/depth`, as
 written by `convert`), predictions are matched to GT by stamp and a metrics report is written
@@ -28,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from emotive_core.errors import EmotiveError
-from emotive_ros.bag_convert import DEFAULT_CAMERA_INFO_TOPIC, DEFAULT_GT_PREFIX, gt_topics
+from emotive_ros.bag_convert import DEFAULT_GT_PREFIX, gt_topics
 
 __all__ = [
     "OUTPUT_NAMES",
@@ -37,7 +39,9 @@ __all__ = [
     "ProcessOptions",
     "ProcessSummary",
     "add_process",
+    "check_namespace",
     "output_topics",
+    "topic_namespace",
     "process_bag",
     "report_paths",
     "run_process",
@@ -60,9 +64,34 @@ class ProcessError(EmotiveError):
     """Bad process options (outputs, topics) or report targets that exist."""
 
 
-def output_topics(node_name: str = "emotive_node", outputs: Iterable[str] = OUTPUT_NAMES) -> dict[str, str]:
-    """Output name -> topic, as the node names them (`~/flow` of `emotive_node`: `/emotive_node/flow`)."""
-    return {name: f"/{node_name.strip('/')}/{name}" for name in outputs}
+def topic_namespace(topic: str) -> str:
+    """The namespace of a topic name: `/event_camera/events` -> `/event_camera`, `/events` -> `/`."""
+    return "/" + topic.strip("/").rpartition("/")[0]
+
+
+def check_namespace(namespace: str) -> str:
+    """`namespace` as ROS writes it (absolute, no trailing slash except `/`), else ProcessError."""
+    ns = namespace.rstrip("/") or namespace[:1]  # "/" stays, "" stays empty (refused)
+    parts = ns.split("/")[1:] if ns != "/" else []
+    ok = ns.startswith("/") and all(
+        p and (p[0].isalpha() or p[0] == "_") and all(c.isalnum() or c == "_" for c in p) for p in parts
+    )
+    if not ok:
+        raise ProcessError(
+            f"namespace {namespace!r}: expected an absolute ROS namespace like /event_camera or / "
+            "(letters, digits and _, each part starting with a letter or _); emotive-bag process "
+            "--namespace NS sets it"
+        )
+    return ns
+
+
+def output_topics(
+    node_name: str = "emotive_node", outputs: Iterable[str] = OUTPUT_NAMES, namespace: str = "/"
+) -> dict[str, str]:
+    """Output name -> topic, as the live node in `namespace` names them (`~/flow` of `emotive_node`
+    in `/event_camera`: `/event_camera/emotive_node/flow`; in `/`: `/emotive_node/flow`)."""
+    ns = check_namespace(namespace).rstrip("/")
+    return {name: f"{ns}/{node_name.strip('/')}/{name}" for name in outputs}
 
 
 def report_paths(out: str | Path) -> tuple[Path, Path]:
@@ -74,13 +103,16 @@ def report_paths(out: str | Path) -> tuple[Path, Path]:
 @dataclass(frozen=True)
 class ProcessOptions:
     """Topics and outputs. `camera_info_topic` is used when present in the bag (like the node,
-    which subscribes whether or not anyone publishes); an explicit `depth_topic` must exist."""
+    which subscribes whether or not anyone publishes); an explicit `depth_topic` must exist.
+    `namespace` is the live node's: outputs `<namespace>/<node_name>/flow` etc., CameraInfo by
+    default `<namespace>/camera_info` (the node's relative `camera_info`)."""
 
     event_topic: str | None = None  # None: the only event topic in the bag
-    camera_info_topic: str = DEFAULT_CAMERA_INFO_TOPIC
+    camera_info_topic: str | None = None  # None: `<namespace>/camera_info`; '' = none
     depth_topic: str = ""
     gt_prefix: str = DEFAULT_GT_PREFIX
     node_name: str = "emotive_node"
+    namespace: str | None = None  # the node's namespace; None: the event topic's (`topic_namespace`)
     outputs: tuple[str, ...] = DEFAULT_OUTPUTS
     # the node's window grid starts at the first event, a few ms after the GT grid at low event rates
     match_tolerance_us: int = 10_000  # prediction and GT stamps closer than this are one window
@@ -91,6 +123,8 @@ class ProcessOptions:
             raise ProcessError(f"outputs {list(self.outputs)}: pick one or more of {', '.join(OUTPUT_NAMES)}")
         if self.match_tolerance_us < 0:
             raise ProcessError(f"match tolerance must be >= 0 us, got {self.match_tolerance_us}")
+        if self.namespace is not None:
+            check_namespace(self.namespace)
 
 
 # ------------------------------------------------------------------------- metrics
@@ -311,9 +345,11 @@ def metrics_markdown(report: dict[str, Any], title: str = "EMoTive metrics") -> 
         return "n/a" if v is None else f"{v:.3f}"
 
     lines = [f"# {title}", ""]
-    for key in ("model", "input", "output"):
+    for key in ("model", "input", "output", "event_topic"):
         if key in report:
             lines.append(f"- {key}: {report[key]}")
+    if report.get("output_topics"):
+        lines.append(f"- output topics: {', '.join(report['output_topics'].values())}")
     lines.append(
         f"- windows: {report['predictions']} predicted, {report['gt_windows']} with GT, "
         f"{report['matched']} matched (stamps within {report['match_tolerance_us']:.0f} us)"
@@ -456,8 +492,10 @@ def process_bag(
     summary = ProcessSummary(
         out=out, event_topic=ev.name, event_type=ev.msgtype, model=source, random_init=random_init
     )
-    out_topics = output_topics(opts.node_name, opts.outputs)
-    cam = opts.camera_info_topic if opts.camera_info_topic in names else ""
+    ns = check_namespace(topic_namespace(ev.name) if opts.namespace is None else opts.namespace)
+    out_topics = output_topics(opts.node_name, opts.outputs, ns)
+    cam = f"{ns.rstrip('/')}/camera_info" if opts.camera_info_topic is None else opts.camera_info_topic
+    cam = cam if cam in names else ""
     wanted = {
         ev.name,
         *([cam] if cam else []),
@@ -547,6 +585,7 @@ def process_bag(
                 "model": source,
                 "random_init": random_init,
                 "event_topic": ev.name,
+                "output_topics": out_topics,
                 "pipeline": asdict(cfg),
             }
         )
@@ -613,13 +652,22 @@ def add_process(sub: argparse._SubParsersAction) -> None:
     p.add_argument("out", type=Path, help="output rosbag2 folder (mcap)")
     p.add_argument("--topic", default=None, help="event topic (default: the only event topic)")
     p.add_argument(
-        "--camera-info-topic", default=DEFAULT_CAMERA_INFO_TOPIC, help="used when present; '' = none"
+        "--camera-info-topic",
+        default=None,
+        help="used when present; '' = none (default: NS/camera_info, as the live node reads it)",
     )
     p.add_argument("--depth-topic", default="", help="depth Image (32FC1 m / 16UC1 mm) for metric scene flow")
     p.add_argument(
         "--gt-prefix", default=DEFAULT_GT_PREFIX, help="GT topics PREFIX/flow, /motion_in_depth, /depth"
     )
-    p.add_argument("--node-name", default="emotive_node", help="output topics are /NODE_NAME/flow etc.")
+    p.add_argument(
+        "--namespace",
+        default=None,
+        metavar="NS",
+        help="the live node's namespace: outputs go to NS/NODE_NAME/flow etc. (default: the event "
+        "topic's namespace, /event_camera/events -> /event_camera; a topic at the root -> /)",
+    )
+    p.add_argument("--node-name", default="emotive_node", help="output topics are NS/NODE_NAME/flow etc.")
     p.add_argument(
         "--outputs",
         default=",".join(DEFAULT_OUTPUTS),
@@ -690,6 +738,7 @@ def run_process(args: argparse.Namespace) -> int:
         depth_topic=args.depth_topic,
         gt_prefix=args.gt_prefix,
         node_name=args.node_name,
+        namespace=args.namespace,
         outputs=tuple(outputs),
         match_tolerance_us=round(args.match_tolerance_ms * 1000),
     )

@@ -50,12 +50,12 @@ def carla(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return root / "s0", bag
 
 
-def _outputs(bag: Path, node: str = "emotive_node") -> dict[str, list[tuple[int, int, object]]]:
-    """topic -> [(bag time, header stamp, msg)]"""
+def _outputs(bag: Path, node: str = "/event_camera/emotive_node") -> dict[str, list[tuple[int, int, object]]]:
+    """output name -> [(bag time, header stamp, msg)] of the node's topics `NODE/name`."""
     out: dict[str, list] = {}
     with open_bag(bag) as r:
         for name in ("flow", "motion_in_depth", "scene_flow"):
-            topic = f"/{node}/{name}"
+            topic = f"{node}/{name}"
             if any(c.topic == topic for c in r.connections):
                 out[name] = [
                     (m.timestamp_ns, stamp_to_ns(m.msg.header.stamp), m.msg) for m in iter_messages(r, topic)
@@ -291,3 +291,57 @@ def test_cli_errors(carla: tuple[Path, Path], tmp_path: Path, capsys: pytest.Cap
     assert "refusing to overwrite" in capsys.readouterr().err
     assert bag_main(["process", str(tmp_path / "missing"), str(tmp_path / "o2"), "--no-progress"]) == 2
     assert "no such file or folder" in capsys.readouterr().err
+
+
+def test_output_topics_are_the_live_nodes_in_the_event_topics_namespace(
+    carla: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Events on /cam1/events: the live node runs in /cam1, so the outputs are /cam1/emotive_node/*
+    and its CameraInfo is /cam1/camera_info; `--namespace /` gives /emotive_node/*."""
+    from emotive_ros.bag_convert import ConvertOptions
+
+    seq_dir, _ = carla
+    bag = tmp_path / "cam1_bag"
+    convert_carla(
+        seq_dir,
+        bag,
+        ConvertOptions(event_topic="/cam1/events", camera_info_topic="/cam1/camera_info"),
+        progress=False,
+    )
+    out = tmp_path / "cam1_out"
+    outputs = ("flow", "motion_in_depth", "scene_flow")
+    s = process_bag(
+        bag, out, None, ProcessOptions(outputs=outputs), predictor=ZeroPredictor(), progress=False
+    )
+    want = [f"/cam1/emotive_node/{n}" for n in outputs]
+    with open_bag(out) as r:
+        assert sorted(c.topic for c in r.connections) == sorted(want)
+    assert list(s.outputs) == want and s.windows > 0
+    assert set(_outputs(out, "/cam1/emotive_node")) == set(outputs)
+    # the bag's CameraInfo on /cam1/camera_info was used: scene flow with its K, not nominal K
+    cloud = _outputs(out, "/cam1/emotive_node")["scene_flow"][0][2]
+    nominal = tmp_path / "nominal"
+    process_bag(
+        bag,
+        nominal,
+        None,
+        ProcessOptions(outputs=("scene_flow",), camera_info_topic=""),
+        predictor=ZeroPredictor(),
+        progress=False,
+    )
+    cloud_nominal = _outputs(nominal, "/cam1/emotive_node")["scene_flow"][0][2]
+    assert not np.allclose(
+        pointcloud.pointcloud2_to_array(cloud)["x"], pointcloud.pointcloud2_to_array(cloud_nominal)["x"]
+    )
+    rep = json.loads(report_paths(out)[0].read_text())
+    assert rep["event_topic"] == "/cam1/events" and rep["output_topics"]["flow"] == "/cam1/emotive_node/flow"
+    assert "/cam1/emotive_node/flow" in report_paths(out)[1].read_text()
+
+    root = tmp_path / "root_out"
+    args = ["process", str(bag), str(root), "--namespace", "/", "--outputs", "flow", "--no-progress"]
+    assert bag_main([*args, "--iterations", "1", "--input-scale", "0.5"]) == 0
+    assert "topic      /emotive_node/flow:" in capsys.readouterr().out
+    with open_bag(root) as r:
+        assert [c.topic for c in r.connections] == ["/emotive_node/flow"]
+    assert bag_main(["process", str(bag), str(tmp_path / "bad"), "--namespace", "cam1", "--no-progress"]) == 2
+    assert "namespace 'cam1': expected an absolute ROS namespace" in capsys.readouterr().err

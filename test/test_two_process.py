@@ -69,7 +69,7 @@ def test_play_subprocess_node_outputs(ros_context: object, bag: Path, tmp_path: 
     with open_bag(tmp_path / "ref") as r:
         expected = {
             stamp_to_ns(m.msg.header.stamp): images.image_to_flow(m.msg)
-            for m in iter_messages(r, "/emotive_node/flow")
+            for m in iter_messages(r, "/event_camera/emotive_node/flow")  # the live node's topic
         }
     assert len(expected) >= 4
 
