@@ -8,7 +8,7 @@
 /**:
   ros__parameters:
     event_topic: events                      # <ns>/events (BEST_EFFORT, depth 1000); or remap `-r events:=...`
-    event_type: ""                           # "" = detect from the graph, else e.g. event_camera_msgs/msg/EventPacket
+    event_type: ""                           # "" = EventPacket at once, switch to the publishers' type; else fixed
     camera_info_topic: camera_info           # <ns>/camera_info, intrinsics for scene flow ("" = none: nominal K)
     depth_topic: ""                          # 32FC1 (m) or 16UC1 (mm) depth for metric scene flow ("" = none)
     window_ms: 100                           # window length, 1..1000 ms (paper: 100 ms)
