@@ -74,7 +74,7 @@ def _scene(
 
 def _object_interior(scene: Scene, z: float, margin: float = 2.0, half_m: float = 1.2) -> np.ndarray:
     """Pixels whose centre projects inside the object square at depth z, `margin` px from its edge."""
-    f, cx, cy = scene.f, scene.cx, scene.cy
+    f, cx, cy = scene.rays.f, scene.rays.cx, scene.rays.cy
     xs, ys = np.meshgrid(np.arange(W), np.arange(H))
     half = f * half_m / z
     return (np.abs(xs - cx) < half - margin) & (np.abs(ys - cy) < half - margin)
@@ -85,7 +85,7 @@ def test_translating_object_flow_is_analytic_displacement() -> None:
     scene = _scene((vx, 0.0, 0.0), obj_z=z)
     gt = scene.ground_truth(0)
     inside = _object_interior(scene, z)
-    expected_u = scene.f * vx * 0.1 / z  # pinhole: du = f dX / Z over 100 ms
+    expected_u = scene.rays.f * vx * 0.1 / z  # pinhole: du = f dX / Z over 100 ms
     assert inside.sum() > 50
     np.testing.assert_allclose(gt["flow"][0][inside], expected_u, atol=1e-4)
     np.testing.assert_allclose(gt["flow"][1][inside], 0.0, atol=1e-4)
@@ -113,8 +113,8 @@ def test_object_moving_in_depth_mid_is_z1_over_z0() -> None:
     np.testing.assert_allclose(gt["mid"][valid], z1 / z_at_t0, rtol=1e-5)
     # image motion is a pure expansion about the principal point: x1 - c = (x0 - c) Z0 / Z1
     xs, ys = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
-    exp_u = (xs - scene.cx) * (z_at_t0 / z1 - 1.0)
-    exp_v = (ys - scene.cy) * (z_at_t0 / z1 - 1.0)
+    exp_u = (xs - scene.rays.cx) * (z_at_t0 / z1 - 1.0)
+    exp_v = (ys - scene.rays.cy) * (z_at_t0 / z1 - 1.0)
     np.testing.assert_allclose(gt["flow"][0][inside], exp_u[inside], atol=1e-4)
     np.testing.assert_allclose(gt["flow"][1][inside], exp_v[inside], atol=1e-4)
     # boundary pixels are masked for motion in depth
@@ -127,14 +127,14 @@ def test_ground_depth_and_forward_ego_motion() -> None:
     scene = _scene((0.0, 0.0, 0.0), obj_z=1e4, ego=EgoMotion(speed, 0.0), cam_h=cam_h)
     gt = scene.ground_truth(100_000)
     xs, ys = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
-    ground = (ys > scene.cy + 2) & (ys < H - 3)
-    z_expected = cam_h * scene.f / (ys - scene.cy)  # ray y' = (y - cy) / f hits Y = h at Z = h / y'
+    ground = (ys > scene.rays.cy + 2) & (ys < H - 3)
+    z_expected = cam_h * scene.rays.f / (ys - scene.rays.cy)  # ray y' = (y - cy) / f hits Y = h at Z = h / y'
     np.testing.assert_allclose(gt["depth"][ground], z_expected[ground], rtol=1e-5)
     z1 = z_expected - speed * 0.1
     np.testing.assert_allclose(
         gt["mid"][ground & gt["mid_valid"]], (z1 / z_expected)[ground & gt["mid_valid"]], rtol=1e-5
     )
-    exp_v = cam_h * scene.f / z1 + scene.cy - ys
+    exp_v = cam_h * scene.rays.f / z1 + scene.rays.cy - ys
     np.testing.assert_allclose(gt["flow"][1][ground], exp_v[ground], rtol=1e-4, atol=1e-4)
 
 
@@ -145,17 +145,17 @@ def test_events_concentrate_on_moving_texture_for_static_camera() -> None:
     counts = np.zeros((H, W))
     np.add.at(counts, (ev["y"], ev["x"]), 1)
     # the square sweeps x in [cx - f/z - 0, cx + f (1 + vx * 0.2) / z]; rows within its height
-    half = scene.f * 1.2 / z
+    half = scene.rays.f * 1.2 / z
     xs, ys = np.meshgrid(np.arange(W), np.arange(H))
     swept = (
-        (np.abs(ys - scene.cy) < half - 1)
-        & (xs > scene.cx - half + 1)
-        & (xs < scene.cx + half + scene.f * vx * 0.2 / z - 1)
+        (np.abs(ys - scene.rays.cy) < half - 1)
+        & (xs > scene.rays.cx - half + 1)
+        & (xs < scene.rays.cx + half + scene.rays.f * vx * 0.2 / z - 1)
     )
     far = (
-        (np.abs(ys - scene.cy) > half + 3)
-        | (xs < scene.cx - half - 3)
-        | (xs > scene.cx + half + scene.f * vx * 0.2 / z + 3)
+        (np.abs(ys - scene.rays.cy) > half + 3)
+        | (xs < scene.rays.cx - half - 3)
+        | (xs > scene.rays.cx + half + scene.rays.f * vx * 0.2 / z + 3)
     )
     assert swept.sum() > 50 and far.sum() > 500
     assert counts[swept].mean() > 20 * max(counts[far].mean(), 0.05)

@@ -8,8 +8,9 @@ profile. Planes are fronto-parallel or tilted, approach or recede, translate and
 nearer planes occlude farther ones. Log intensity is ray cast per pixel (textures from
 `textures.py`, mip-mapped lookup of `synthetic.TextureAtlas`); events come from
 `esim.EventSimulator` (`synthetic.simulate_scene_events`). Ground truth comes from the geometry:
-the plane point seen at a pixel at t0 is moved with its plane and projected at t0 + tau * dt;
-M = Z1 / Z0 (camera z-depths).
+the plane point seen at a pixel at t0 is moved with its plane and projected at t0 + tau * dt
+(`synthetic.camera`, `synthetic.ground_truth`, shared with the driving family); M = Z1 / Z0
+(camera z-depths).
 
 Camera frame: x right, y down, z forward (m, s); the world frame is fixed.
 """
@@ -23,22 +24,23 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from emotive_core.data.esim import EsimConfig
-from emotive_core.data.labels import occluded_at_end, surface_edges
 from emotive_core.data.synthetic import (
+    NEAR_M,
     Condition,
-    SampleLabels,
+    PixelRays,
     SceneConfig,
     SyntheticError,
     SyntheticSequence,
     TextureAtlas,
-    inside_frame,
+    labelled_sequence,
+    sequence_duration_us,
     simulate_scene_events,
+    window_labels,
 )
 from emotive_core.data.textures import make_natural_texture
 
 LAYERED_CONDITION = "layered"  # condition label of layered sequences (condition.txt)
 CAMERA_PROFILES: tuple[str, ...] = ("still", "handheld", "robot")
-_NEAR = 0.05  # m: ray hits closer than this are ignored (as in synthetic.py)
 
 
 def _vec(v: object = (0.0, 0.0, 0.0)) -> np.ndarray:
@@ -148,13 +150,7 @@ class LayeredScene:
     profile: str = "robot"
 
     def __post_init__(self) -> None:
-        cfg = self.config
-        k = cfg.intrinsics
-        self.f, self.cx, self.cy = float(k[0, 0]), float(k[0, 2]), float(k[1, 2])
-        xs, ys = np.meshgrid(np.arange(cfg.width, dtype=np.float64), np.arange(cfg.height, dtype=np.float64))
-        self.px, self.py = xs.ravel(), ys.ravel()
-        self.ray_x = (self.px - self.cx) / self.f
-        self.ray_y = (self.py - self.cy) / self.f
+        self.rays = PixelRays.of(self.config)
         # a surrogate Condition: simulate_scene_events reads noise and contrast from it
         self.condition = Condition(
             LAYERED_CONDITION,
@@ -172,7 +168,7 @@ class LayeredScene:
         (m), `cos` [T, N] |plane normal . ray (x', y', 1)| (camera ray, unnormalised)."""
         t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
         rc, cc = self.camera.pose(t)
-        rx, ry = self.ray_x.astype(dtype), self.ray_y.astype(dtype)
+        rx, ry = self.rays.ray_x.astype(dtype), self.rays.ray_y.astype(dtype)
         shape = (t.size, rx.size)
         best = np.full(shape, np.inf, dtype)
         sid = np.full(shape, -1, np.int64)
@@ -188,7 +184,7 @@ class LayeredScene:
 
                 dz = comp(2)
                 lam = -o[:, 2, None] / dz
-                hit = (lam > _NEAR) & (lam < best)
+                hit = (lam > NEAR_M) & (lam < best)
                 ux = o[:, 0, None] + lam * comp(0)
                 uy = o[:, 1, None] + lam * comp(1)
                 hx, hy = pl.half_size
@@ -214,14 +210,14 @@ class LayeredScene:
         tex_id = np.array([p.texture for p in self.planes] or [0], np.int32)[s]
         inv_texel = np.array([1.0 / p.texel_m for p in self.planes] or [1.0], f32)[s]
         bright = np.array([p.brightness for p in self.planes] or [1.0], f32)[s]
-        norm2 = (self.ray_x**2 + self.ray_y**2 + 1.0).astype(f32)
+        norm2 = self.rays.norm2.astype(f32)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             # mip level = log2(pixel footprint on the plane / texel), as synthetic.Scene.render_log
             level = np.log2(
                 np.where(hit, lam, f32(1.0))
                 * norm2
                 * inv_texel
-                / (f32(self.f) * np.maximum(hh["cos"], f32(1e-6)))
+                / (f32(self.rays.f) * np.maximum(hh["cos"], f32(1e-6)))
             )
         tex = self.atlas.sample(
             tex_id.ravel(), (hh["qx"] * inv_texel).ravel(), (hh["qy"] * inv_texel).ravel(), level.ravel()
@@ -231,22 +227,22 @@ class LayeredScene:
         return np.log(radiance + f32(self.dark_level)).reshape(-1, h, w)
 
     # -- ground truth
-    def project(self, sid: np.ndarray, qx: np.ndarray, qy: np.ndarray, t: float) -> tuple[np.ndarray, ...]:
-        """Image position (x, y) [N] (px) and camera z [N] (m) at time t (s) of the body-frame
-        points (qx, qy, 0) [N] of planes `sid` [N] (each >= 0)."""
+    def camera_points(
+        self, sid: np.ndarray, qx: np.ndarray, qy: np.ndarray, t: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Camera-frame (x, y, z) [N] (m) at time t (s) of the body-frame points (qx, qy, 0) [N] of
+        planes `sid` [N] (each >= 0)."""
         rc, cc = self.camera.pose(np.array([t]))
         poses = [pl.motion.pose(np.array([t])) for pl in self.planes]
         rk = np.stack([r[0] for r, _ in poses])[sid]  # [N, 3, 3]
         pk = np.stack([p[0] for _, p in poses])[sid]  # [N, 3]
         xw = rk[:, :, 0] * qx[:, None] + rk[:, :, 1] * qy[:, None] + pk
         xc = (xw - cc[0]) @ rc[0]  # R_c^T (X - C), row form
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return self.f * xc[:, 0] / xc[:, 2] + self.cx, self.f * xc[:, 1] / xc[:, 2] + self.cy, xc[:, 2]
+        return xc[:, 0], xc[:, 1], xc[:, 2]
 
     def ground_truth(self, t0_us: int) -> dict[str, object]:
         """Exact labels for the window [t0, t0 + window) (see Sample for names, shapes, units)."""
         cfg = self.config
-        h, w = cfg.height, cfg.width
         t0, dt = t0_us * 1e-6, cfg.window_us * 1e-6
         hh = self.hits(np.array([t0]))
         sid, lam = hh["sid"][0], hh["depth"][0]
@@ -255,33 +251,14 @@ class LayeredScene:
 
         def flow_at(tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             if not self.planes:
+                h, w = cfg.height, cfg.width
                 return np.zeros((2, h, w), np.float32), np.zeros((h, w), bool), np.ones(h * w)
-            x1, y1, z1 = self.project(s, hh["qx"][0], hh["qy"][0], t0 + tau * dt)
-            ok = hit & (z1 > _NEAR)
-            flow = np.stack([np.where(ok, x1 - self.px, 0.0), np.where(ok, y1 - self.py, 0.0)])
-            return flow.astype(np.float32).reshape(2, h, w), ok.reshape(h, w), z1
+            x1, y1, z1 = self.camera_points(s, hh["qx"][0], hh["qy"][0], t0 + tau * dt)
+            return (*self.rays.flow_to(x1, y1, z1, hit), z1)
 
-        flow, valid, z1 = flow_at(1.0)
-        flow_at_taus = {float(tau): flow_at(tau)[:2] for tau in cfg.taus}
-        with np.errstate(divide="ignore", invalid="ignore"):
-            mid = np.where(valid.ravel(), z1 / lam, 1.0).astype(np.float32).reshape(h, w)
-        sid_map = sid.reshape(h, w)
-        edge = surface_edges(sid_map, cfg.boundary_px)
-        sid1 = self.hits(np.array([t0 + dt]))["sid"][0].reshape(h, w)
-        occluded = occluded_at_end(sid_map, sid1, flow, valid)
-        if cfg.flow_in_frame_only:
-            valid = inside_frame(flow, valid)
-        mid_valid = valid & ~edge & ~occluded & np.isfinite(mid) & (mid > 0)
+        sid_end = self.hits(np.array([t0 + dt]))["sid"][0]
         inst = np.array([p.instance for p in self.planes] or [0], np.int32)[s]
-        return {
-            "flow": flow,
-            "flow_valid": valid,
-            "flow_at": flow_at_taus,
-            "mid": mid,
-            "mid_valid": mid_valid,
-            "depth": np.where(hit, lam, 0.0).astype(np.float32).reshape(h, w),
-            "instance": np.where(hit, inst, 0).astype(np.int32).reshape(h, w),
-        }
+        return window_labels(cfg, flow_at, lam, sid, sid_end, inst)
 
 
 # ----------------------------------------------------------------------------- sampling
@@ -457,18 +434,12 @@ def generate_layered_sequence(
 ) -> SyntheticSequence:
     """One layered sequence of `n_samples` consecutive windows (sample i starts at
     (i + 1) * window_us), events by ESIM with `esim` (default EsimConfig()). Deterministic per seed."""
-    if n_samples < 1:
-        raise SyntheticError(f"generate_layered_sequence: n_samples must be >= 1, got {n_samples}")
+    duration = sequence_duration_us(config, n_samples, "generate_layered_sequence")
     rng = np.random.default_rng(seed)
-    duration = (n_samples + 1) * config.window_us
     if scene is None:
         scene = sample_layered_scene(config, duration, rng, ranges)
     esim = esim or EsimConfig(refractory_us=config.esim_refractory_us)
-    events = simulate_scene_events(scene, rng, esim=esim)  # type: ignore[arg-type]
-    labels = [
-        SampleLabels(t_start_us=(i + 1) * config.window_us, **scene.ground_truth((i + 1) * config.window_us))
-        for i in range(n_samples)
-    ]  # type: ignore[arg-type]
+    events = simulate_scene_events(scene, rng, esim=esim)
     meta: dict[str, object] = {
         "family": "layered",
         "camera_profile": scene.profile,
@@ -482,17 +453,5 @@ def generate_layered_sequence(
             for p in scene.planes
             if p.instance > 0
         ],
-        "render_hz": config.render_hz,
-        "focal_px": config.focal_px,
     }
-    return SyntheticSequence(
-        name=name,
-        condition=LAYERED_CONDITION,
-        sensor_size=(config.height, config.width),
-        K=config.intrinsics,
-        window_us=config.window_us,
-        duration_us=duration,
-        events=events,
-        labels=labels,
-        metadata=meta,
-    )
+    return labelled_sequence(scene, events, n_samples, duration, name, LAYERED_CONDITION, meta)
