@@ -16,7 +16,7 @@ from emotive_core.data.loader import SampleDataset, collate_items
 from emotive_core.data.synthetic import SceneConfig, generate_sequence
 from emotive_core.model.config import ModelConfig
 from emotive_core.model.emotive import EmotiveNet
-from emotive_core.train import TrainConfig, compute_loss, init_distributed, split_batch, train
+from emotive_core.train import LossConfig, TrainConfig, compute_loss, init_distributed, split_batch, train
 
 H, W = 32, 48
 # instance norm: batch norm statistics of a half batch differ from the full batch's by design
@@ -24,7 +24,7 @@ TINY = dict(variant="emotive", kymo_bins=24, encoder_dims=[8, 12, 16], feature_d
             context_dim=16, temporal_encoder_dims=[8, 8, 8], temporal_dim=16, corr_dims=[16, 16],
             temporal_corr_dims=[16, 8], ctrl_dims=[16, 8], head_dim=16, iters=2, corr_radius=2,
             context_norm="instance")
-LOSS = {"lambda_t": 1e-7}
+LOSS = LossConfig(lambda_t=1e-7)
 
 pytestmark = pytest.mark.timeout(240)
 

@@ -192,4 +192,11 @@ def test_mix_training_config_differs_from_the_default_recipe_only_in_its_data() 
     assert aug.crop == (96, 128) and aug.crop_min_events > 0
     assert min(h for h, _ in sensor.SENSOR_SIZES) >= aug.crop[0]  # every sensor size can be cropped
     assert min(w for _, w in sensor.SENSOR_SIZES) >= aug.crop[1]
-    assert mix.data.generate["family"] == "mix" and mix.data.generate["noise"] == "sensor"
+    # the data: the command the config names in its data section, which parses and asks for the mix
+    from emotive_core.data.generate import _parser
+    from emotive_core.model.config import CONFIG_DIR
+
+    text = (CONFIG_DIR / "train_cpu_mix.yaml").read_text()
+    command = text.split("# data made with: emotive-generate ", 1)[1].splitlines()[0].split()
+    args = _parser().parse_args(command)
+    assert (args.family, args.noise, args.sensor_size) == ("mix", "sensor", "random")

@@ -8,7 +8,9 @@ import pytest
 
 from emotive_core.data.synthetic import (
     CONDITION_NAMES,
+    NEAR_M,
     EgoMotion,
+    PixelRays,
     Scene,
     SceneConfig,
     Surface,
@@ -200,3 +202,21 @@ def test_generation_is_deterministic_per_seed() -> None:
         s.t_start_us == 200_000 and s.events_prev["t"].min() >= 100_000 and s.events_curr["t"].max() < 300_000
     )
     assert s.condition == "rain" and s.K is not None and s.K[0, 0] == pytest.approx(16.0)
+
+
+def test_pixel_rays_project_back_and_give_the_flow_to_moved_points() -> None:
+    """The one camera of both scene families: a point on pixel p's ray projects to p; moved by dX
+    at depth Z it gives the flow f dX / Z; points nearer than NEAR_M (or not hit) get no flow."""
+    rays = PixelRays.of(SceneConfig(height=H, width=W, hfov_deg=70.0))
+    z = np.linspace(1.0, 9.0, rays.px.size)
+    x, y = rays.project(rays.ray_x * z, rays.ray_y * z, z)
+    np.testing.assert_allclose(x, rays.px, atol=1e-9)
+    np.testing.assert_allclose(y, rays.py, atol=1e-9)
+    hit = np.arange(rays.px.size) % 3 > 0
+    z[:5] = NEAR_M / 2
+    flow, ok = rays.flow_to(rays.ray_x * z + 0.3, rays.ray_y * z, z, hit)
+    want = hit & (z > NEAR_M)
+    np.testing.assert_array_equal(ok.ravel(), want)
+    np.testing.assert_allclose(flow[0].ravel()[want], rays.f * 0.3 / z[want], rtol=1e-5)
+    assert not flow[:, ~want.reshape(H, W)].any()
+    np.testing.assert_allclose(flow[1], 0.0, atol=1e-4)

@@ -153,7 +153,7 @@ def test_default_sigma_is_the_papers_10_us_without_blur() -> None:
     from emotive_core.representations import event_kymograph
 
     cfg = ModelConfig()
-    assert cfg.kymo_sigma == pytest.approx(10.0 / (cfg.window_us / cfg.kymo_bins), rel=1e-3)
+    assert cfg.kymo_sigma == pytest.approx(10.0 / (100_000 / cfg.kymo_bins), rel=1e-3)  # 100 ms windows
     rng = torch.Generator().manual_seed(1)
     n = 300
     t = torch.randint(0, 100_000, (n,), generator=rng).numpy()

@@ -4,6 +4,7 @@ crop / flip augmentation against independent references; the resumable sampler."
 from __future__ import annotations
 
 import csv
+import inspect
 import json
 import math
 
@@ -26,6 +27,7 @@ from emotive_core.data.loader import (
 from emotive_core.data.synthetic import SceneConfig, generate_sequence
 from emotive_core.model.config import ModelConfig
 from emotive_core.train import (
+    LossConfig,
     OptimConfig,
     TrainConfig,
     TrainError,
@@ -138,6 +140,62 @@ def test_config_errors_name_the_key(tmp_path):
         AugmentConfig(hflip=2.0)
 
 
+def test_stored_configs_of_earlier_versions_load_without_their_removed_keys():
+    """model.window_us / model.extra / data.generate (never read) and an untyped loss dict, as
+    checkpoints written before they were removed hold them: dropped by the one stored-config rule;
+    a new config naming them is refused like any unknown key."""
+    old = _cfg().to_dict()
+    old["model"].update(window_us=100_000, extra={"note": "x"})
+    old["data"]["generate"] = {"sequences": 60, "height": 96, "width": 128}
+    old["loss"] = {"lambda_t": 1e-7, "mid_weight": 20}
+    cfg = TrainConfig.from_stored(old)
+    assert cfg.model == ModelConfig.from_dict(TINY) == ModelConfig.from_stored(old["model"])
+    assert cfg.loss == LossConfig(lambda_t=1e-7, mid_weight=20.0) and cfg.data == _cfg().data
+    with pytest.raises(TrainError, match="generate"):
+        TrainConfig.from_dict({"data": {"generate": {}}})
+    with pytest.raises(TrainError, match="window_us"):
+        TrainConfig.from_dict({"model": {"window_us": 100_000}})
+
+
+def test_loss_section_is_typed_with_the_loss_functions_defaults():
+    from emotive_core.model.losses import emotive_loss
+
+    defaults = {k: p.default for k, p in inspect.signature(emotive_loss).parameters.items()
+                if p.default is not inspect.Parameter.empty and k != "flow_taus"}
+    defaults = {k: v for k, v in defaults.items() if k not in ("flow_valid", "mid_gt", "mid_valid")}
+    assert LossConfig().keywords() == defaults  # the paper's values, in one place each
+    assert LossConfig(mid_weight="20").mid_weight == 20.0  # YAML number spellings
+    with pytest.raises(TrainError, match="gama"):
+        TrainConfig.from_dict({"loss": {"gama": 0.8}})
+    with pytest.raises(TrainError, match="loss.mid_weight"):
+        TrainConfig.from_dict({"loss": {"mid_weight": "heavy"}})
+    with pytest.raises(TrainError, match="loss.intermediate"):
+        LossConfig(intermediate="yes")
+
+
+def test_run_iters_is_null_for_the_models_or_a_positive_count():
+    assert TrainConfig.from_dict({"run": {"iters": None}}).run.iters is None
+    assert TrainConfig.from_dict({"run": {"iters": 3}}).run.iters == 3
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(TrainError, match="run.iters"):
+            TrainConfig.from_dict({"run": {"iters": bad}})
+
+
+def test_resume_of_a_checkpoint_that_holds_removed_config_keys(samples, tmp_path):
+    cfg = _cfg(steps=2)
+    train(cfg, tmp_path, train_set=samples, progress=False, stop_at=1)
+    path = tmp_path / "checkpoint_last.pt"
+    ckpt = torch.load(path, weights_only=True)
+    for stored in (ckpt["extra"]["train_state"]["train_config"], ckpt["extra"]["train_config"]):
+        stored["model"].update(window_us=100_000, extra={})
+        stored["data"]["generate"] = {"height": H, "width": W}
+        stored["loss"] = {"lambda_t": 1e-7}
+    ckpt["config"].update(window_us=100_000, extra={})
+    torch.save(ckpt, path)
+    res = train(cfg, tmp_path, train_set=samples, progress=False, resume=True)
+    assert (res.step, res.stop_reason) == (2, "steps") and math.isfinite(res.last_loss)
+
+
 def test_overrides_and_the_bundled_cpu_config():
     cfg = apply_overrides(_cfg(), ["model.variant=uniform", "optim.lr=1e-3", "data.augment.crop=[16, 24]"])
     assert (cfg.model.variant, cfg.optim.lr, cfg.data.augment["crop"]) == ("uniform", 1e-3, [16, 24])
@@ -150,7 +208,7 @@ def test_overrides_and_the_bundled_cpu_config():
 
     n = count_parameters(EmotiveNet(small.model))
     assert 0.5e6 < n < 3e6  # a checkpoint of a few MB
-    assert small.optim.clip_grad_norm == 1.0 and small.loss["lambda_t"] == 1e-7
+    assert small.optim.clip_grad_norm == 1.0 and small.loss.lambda_t == 1e-7
 
 
 def test_too_few_samples_for_the_batch(samples, tmp_path):

@@ -82,7 +82,7 @@ data:
     crop_min_events: 200  # redraw crops of still regions (up to 8 offsets)
     hflip: 0.5
     vflip: 0.0  # driving scenes: the ground stays at the bottom
-  generate: {family: mix, noise: sensor, sensor_size: random, sequences: 60, samples_per_seq: 10, seed: 0}
+  # data made with: emotive-generate out/data/mix --family mix --noise sensor --sensor-size random --sequences 60 --samples-per-seq 10 --seed 0
 
 run:
   seed: 0

@@ -81,7 +81,7 @@ data:
     crop: null  # the generated frames are already 96 x 128
     hflip: 0.5
     vflip: 0.0  # driving scenes: the ground stays at the bottom
-  generate: {sequences: 60, samples_per_seq: 20, height: 96, width: 128, seed: 0}
+  # data made with: emotive-generate out/data/synth96x128 --sequences 60 --samples-per-seq 20 --height 96 --width 128 --seed 0
 
 run:
   seed: 0

@@ -1,6 +1,6 @@
 """Which scene family, sensor size and event noise make sequence i of an `emotive-generate` run.
 
-family: `driving` (synthetic.py), `layered` (layered.py) or `mix` (even sequences driving, odd
+family: `driving` (synthetic/), `layered` (layered.py) or `mix` (even sequences driving, odd
 layered). noise: `condition` (the driving condition's ESIM settings; ESIM defaults for layered
 scenes) or `sensor` (a `sensor.SensorModel` drawn per sequence, its threshold calibrated to the
 drawn event rate). sensor_size: `fixed` (the config's height x width) or `random` (one of

@@ -5,7 +5,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from dataclasses import dataclass, field, fields
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,17 @@ TEMPORAL_OFFSETS = ("centres", "key_time")
 FIRST_BLOCKS = ("zeros", "remap", "exclude")
 #: fields added after the first checkpoints: a stored config without them was trained with these values
 LEGACY_VALUES: dict[str, Any] = {"temporal_offset": "key_time", "first_block": "zeros"}
+#: fields that earlier versions stored and this one removed (the network never read them)
+REMOVED_FIELDS: frozenset[str] = frozenset({"window_us", "extra"})
+
+
+def upgrade_stored(
+    data: Mapping[str, Any], added: Mapping[str, Any], removed: frozenset[str]
+) -> dict[str, Any]:
+    """The one rule for a config section stored by an earlier version (a checkpoint's): fields
+    added since take `added` (the values it ran with), fields removed since are dropped; every other
+    key is kept, so an unknown one is still refused by the section's loader."""
+    return {**added, **{k: v for k, v in data.items() if k not in removed}}
 
 
 class ConfigError(EmotiveError):
@@ -50,7 +62,6 @@ class ModelConfig:
     corr_radius: int = 4  # r
     corr_levels: int = 2  # spatial and temporal pyramid levels
     iters: int = 6  # GRU refinements (supplementary)
-    window_us: int = 100_000  # one estimate covers 100 ms
     # feature dims (RAFT BasicEncoder / BasicUpdateBlock)
     encoder_dims: tuple[int, int, int] = (64, 96, 128)
     feature_dim: int = 256  # D_s
@@ -74,7 +85,6 @@ class ModelConfig:
     mid_fusion: str = "mean"
     temporal_offset: str = "centres"  # see TEMPORAL_OFFSETS
     first_block: str = "remap"  # see FIRST_BLOCKS (paper silent; chosen by measurement, docs/fidelity.md)
-    extra: dict[str, Any] = field(default_factory=dict)  # free-form notes, ignored by the model
 
     def __post_init__(self) -> None:
         for name in ("encoder_dims", "temporal_encoder_dims", "corr_dims", "temporal_corr_dims", "ctrl_dims"):
@@ -110,7 +120,6 @@ class ModelConfig:
             "num_ctrl",
             "corr_levels",
             "iters",
-            "window_us",
             "feature_dim",
             "hidden_dim",
             "context_dim",
@@ -185,11 +194,12 @@ class ModelConfig:
 
     @classmethod
     def from_stored(cls, data: dict[str, Any]) -> ModelConfig:
-        """`from_dict` for a config stored in a checkpoint: fields it lacks take `LEGACY_VALUES`
-        (the behaviour it was trained with), not today's defaults."""
+        """`from_dict` for a config stored in a checkpoint (`upgrade_stored`): fields it lacks take
+        `LEGACY_VALUES` (the behaviour it was trained with), not today's defaults; `REMOVED_FIELDS`
+        are dropped."""
         if not isinstance(data, dict):
             raise ConfigError(f"model config must be a mapping, got {type(data).__name__}")
-        return cls.from_dict({**LEGACY_VALUES, **data})
+        return cls.from_dict(upgrade_stored(data, LEGACY_VALUES, REMOVED_FIELDS))
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike[str]) -> ModelConfig:
@@ -210,10 +220,6 @@ class ModelConfig:
         """Write atomically as YAML."""
         with atomic_write(path) as tmp:
             tmp.write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
-
-    def replace(self, **changes: Any) -> ModelConfig:
-        """A copy with some fields changed (validated)."""
-        return dataclasses.replace(self, **changes)
 
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"

@@ -1,0 +1,50 @@
+"""Periodic validation: EPE, Fl and log-mid over an evenly spread subset of the val split."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from emotive_core.data.loader import SampleDataset, collate_items
+from emotive_core.train.distributed import unwrap as _unwrap
+from emotive_core.train.step import split_batch
+
+
+def val_subset(dataset: Any, n: int) -> list[int]:
+    """`n` indices of `dataset` spread evenly over it (all of them when it has at most `n`)."""
+    total = len(dataset)
+    if n <= 0 or total == 0:
+        return []
+    if n >= total:
+        return list(range(total))
+    return sorted({int(i) for i in np.linspace(0, total - 1, n).round()})
+
+
+@torch.no_grad()
+def validate(model: nn.Module, dataset: SampleDataset, indices: Sequence[int], device: torch.device,
+             iters: int | None = None) -> dict[str, float]:
+    """EPE / Fl (flow_valid) and log-mid (Expansion's |ln M_gt| < ln 2 rule) over `indices`, one
+    sample at a time (full sensor size)."""
+    from emotive_core.metrics import MetricAccumulator, mid_valid_mask
+
+    net = _unwrap(model)
+    was_training = net.training
+    net.eval()
+    acc = MetricAccumulator()
+    for i in indices:
+        item = collate_items([dataset[i]])
+        inputs, targets = split_batch(item, device)
+        out = net(inputs, iters=iters, all_outputs=False)[-1]
+        acc.update_flow(out.flow.float().cpu(), targets["flow"].cpu(), targets["flow_valid"].cpu())
+        gt_mid = targets["mid"].cpu().numpy()
+        mvalid = mid_valid_mask(gt_mid, targets["mid_valid"].cpu().numpy())
+        if mvalid.any():
+            acc.update_mid(out.motion_in_depth[:, 0].float().cpu().clamp_min(1e-6), gt_mid, mvalid)
+    net.train(was_training)
+    means = acc.means("image")
+    return {k: means[k] for k in ("epe", "fl", "log_mid") if k in means}
+
