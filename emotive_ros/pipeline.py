@@ -582,12 +582,3 @@ def sensor_size_override(height: int, width: int) -> tuple[int, int] | None:
     if height <= 0 or width <= 0:
         raise PipelineError(f"sensor size {width}x{height}: give both width and height (> 0), or neither")
     return int(height), int(width)
-
-
-def replace_config(config: PipelineConfig, **changes: Any) -> PipelineConfig:
-    """`dataclasses.replace` with PipelineError for unknown fields."""
-    names = {f.name for f in dataclasses.fields(PipelineConfig)}
-    unknown = set(changes) - names
-    if unknown:
-        raise PipelineError(f"unknown PipelineConfig fields {sorted(unknown)} (known: {sorted(names)})")
-    return dataclasses.replace(config, **changes)
