@@ -3,8 +3,8 @@
 The network: `EmotiveNet.refine` of the embedded default checkpoint with a fixed iteration count, wrapped
 in a module with tensor inputs (the batch of `prepare_inputs` + `collate`) and tensor outputs (flow,
 motion in depth, control points, knots, weights, key times; the feature map too when streaming). Cases:
-the real-time profile (config/emotive_node_realtime.yaml: its input_scale and iterations, 160 x 120 from
-640 x 480 events) cold and streaming (the previous window's feature map an input: one encoder pass, as
+the real-time profile (config/emotive_node_realtime.yaml: its input_scale and iterations, H x W 120 x 160
+from 480 x 640 events) cold and streaming (the previous window's feature map an input: one encoder pass, as
 `StreamingEmotive`), and the full 480 x 640 with the model's iterations. Inputs: bench/node.py's
 `synth_packets` (5 M ev/s), two consecutive 100 ms windows.
 
@@ -25,10 +25,9 @@ An export or a conversion that fails gives a row with its error; a missing packa
 Timing: per case every runtime is built and warmed up (`--warmup` calls), then `--repeats` rounds run
 each runtime once in turn (round robin: load drift on a shared machine hits all rows alike); median and
 minimum ms. `x torch` = median / torch's median in the same case, `x min` the same for the minima (the
-least load-dependent figure). Outputs: max |difference| against
-torch of the flow (px, at the network's input size) and of the motion in depth M, over two batches of
-other events than the export's (one with events everywhere, one with the right half of the sensor
-empty: ties in the density sort).
+least load-dependent figure). Outputs: max |difference| against torch of the flow (px, at the network's
+input size) and of the motion in depth M, over two batches of other events than the export's (one with
+events everywhere, one with the right half of the sensor empty: ties in the density sort).
 
     PYTHONPATH=.:<dir with onnxruntime, openvino, onnx, onnxscript> .venv/bin/python bench/runtimes.py
 """
@@ -76,8 +75,8 @@ Run = Callable[[dict[str, np.ndarray]], list[np.ndarray]]
 
 @dataclass(frozen=True)
 class Case:
-    """One network configuration: events scaled by `scale` (network input `size`), `iters` refinements,
-    `stream`: the previous window's feature map given (one feature-encoder pass)."""
+    """One network configuration: events scaled by `scale` (the network's input size), `iters`
+    refinements, `stream`: the previous window's feature map given (one feature-encoder pass)."""
 
     label: str
     scale: float
@@ -434,10 +433,16 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--cases", nargs="+", help="case labels to run (default: all)")
     args = ap.parse_args()
+    if args.repeats < 1 or args.warmup < 0:
+        ap.error("--repeats must be >= 1 and --warmup >= 0")
     torch.set_num_threads(1)
     if _have("onnxruntime") or _have("openvino"):
         _register_stable_sort()
     net = Emotive.from_checkpoint(default_checkpoint()).net
+    labels = [c.label for c in cases(net)]
+    unknown = sorted(set(args.cases or []) - set(labels))
+    if unknown:
+        ap.error(f"unknown --cases {unknown}; the cases are {labels}")
     todo = [c for c in cases(net) if not args.cases or c.label in args.cases]
     print(
         f"inference runtimes: embedded default model, batch 1, 1 thread each, median of {args.repeats} "
