@@ -7,5 +7,5 @@
     streaming: true        # previous window's voxel and feature map reused (one encoder pass per window)
     iterations: 2          # docs/benchmarks.md "Streaming": 1-2 iterations are within 1 % of 6 for this model
     input_scale: 0.25      # the network sees 160x120 (the default model was trained at 128x96)
-    precision: fp32        # bf16 (AMX here) measured 1.8x SLOWER at this input size (docs/benchmarks.md)
+    precision: fp32        # bf16 measured 1.8x SLOWER at this input size even on an AMX CPU (docs/benchmarks.md)
     num_threads: 1         # one torch thread: no over-subscription collapse when other processes share the cores
