@@ -4,10 +4,14 @@ Events: random, time-sorted, 480x640, 2 M events/s of sensor time (so most event
 own ADDR_Y and TIME_LOW word: ~2.4 evt3 words per event, a worst case for evt3; real
 sensors emit vector words and fewer time words). Encoded with this project's encoders.
 Rows: the whole stream in one call, and (`pkt`) in driver-sized packets of 3000 events with
-the decoder state carried. Baseline: a naive per-word Python decoder on a 50k-word slice,
-measured in the same run; ratio = decoder / baseline. Median and best of several runs after
-a warm-up call; the numba compile (cold, into an empty cache dir) and the load from the
-on-disk cache are timed separately in fresh subprocesses. Run: .venv/bin/python bench/decode.py
+the decoder state carried. `node`: the node's budget case (5 M events/s in 1 ms packets, as
+bench/node.py sends them: uniform pixels, times sorted within each ms), 100 packets = one 100 ms
+window decoded packet by packet through `decode_evt3` (Python overhead per packet included),
+also as milliseconds of one thread's CPU per window. Baseline: a naive per-word Python decoder
+on a 50k-word slice, measured in the same run; ratio = decoder / baseline. Median and best of
+several runs after a warm-up call; the numba compile (cold, into an empty cache dir) and the
+load from the on-disk cache are timed separately in fresh subprocesses.
+Run: OMP_NUM_THREADS=1 .venv/bin/python bench/decode.py
 """
 
 from __future__ import annotations
@@ -33,6 +37,9 @@ from msg_adapters.mono import decode_mono, encode_mono  # noqa: E402
 WIDTH, HEIGHT = 640, 480
 PACKET_EVENTS = 3000
 REPEATS = 5
+NODE_RATE = 5_000_000  # events / s
+NODE_PACKET_US = 1000
+NODE_WINDOW_PACKETS = 100
 
 
 def naive_evt3(buf: bytes, width: int, height: int) -> int:
@@ -98,6 +105,20 @@ def encode_packets(ev: np.ndarray) -> list[np.ndarray]:
     out, state = [], None
     for i in range(0, ev.size, PACKET_EVENTS):
         buf, state = encode_evt3(ev[i : i + PACKET_EVENTS], state)
+        out.append(buf)
+    return out
+
+
+def node_packets(seed: int = 0) -> list[np.ndarray]:
+    """One 100 ms window of the node's input: 1 ms evt3 packets at NODE_RATE, encoder state carried."""
+    rng = np.random.default_rng(seed)
+    n = NODE_RATE * NODE_PACKET_US // 1_000_000
+    out, state = [], None
+    for k in range(NODE_WINDOW_PACKETS):
+        e = np.empty(n, dtype=EVENT_DTYPE)
+        e["x"], e["y"], e["p"] = rng.integers(0, WIDTH, n), rng.integers(0, HEIGHT, n), rng.integers(0, 2, n)
+        e["t"] = 1_000_000 + k * NODE_PACKET_US + np.sort(rng.integers(0, NODE_PACKET_US, n))
+        buf, state = encode_evt3(e, state)
         out.append(buf)
     return out
 
@@ -174,6 +195,15 @@ def main() -> None:
         sl = mono[: 8 * 50_000].tobytes()
         ref_med, _, _ = timings(lambda s=sl, tb=tb: naive_mono(s, tb, WIDTH, HEIGHT), 3)
         rows.append(("mono numpy", n, "8 B/ev", n / med, n / best, n / cpu, 50_000 / ref_med))
+    packets = node_packets()
+    n_node = NODE_RATE * NODE_PACKET_US // 1_000_000 * NODE_WINDOW_PACKETS
+    node_ms = {}
+    for b in backends:
+        assert decode_packets(packets, b) == n_node
+        med, best, cpu = timings(lambda p=packets, b=b: decode_packets(p, b), REPEATS)
+        node_ms[b] = 1e3 * cpu
+        rate = n_node / med, n_node / best, n_node / cpu
+        rows.append((f"evt3 {b} node", n_node, "1 ms pkt", *rate, ref_rate))
     print(
         f"{'decoder':<16} {'events':>9} {'layout':>13} {'median ev/s':>12} {'best ev/s':>11}"
         f" {'cpu ev/s':>10} {'naive ev/s':>11} {'ratio':>6}"
@@ -184,6 +214,11 @@ def main() -> None:
             f" {cpu_rate / 1e6:>8.1f} M {slow / 1e6:>9.2f} M {med_rate / slow:>5.0f}x"
         )
     print("median / best: wall clock; cpu: events per CPU second of this (single-threaded) process")
+    print(
+        "node: one 100 ms window at 5 M ev/s in 1 ms packets costs "
+        + ", ".join(f"{b} {ms:.2f} ms" for b, ms in node_ms.items())
+        + " of CPU (median; per-packet Python overhead included)"
+    )
     print("ratio: median wall rate / naive per-word Python wall rate (same run, 50k-word slice)")
     print(f"load average (1 min): {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (timings scale with it)")
 

@@ -142,7 +142,7 @@ class Row:
 
 def cold_compile_s() -> float:
     """Seconds to compile the kernels in a fresh process with an empty numba cache."""
-    code = "from emotive_core.representations import jit; jit.kernels(); print(jit.COMPILE_S)"
+    code = "from emotive_core.representations import jit; jit.KERNELS.get(); print(jit.KERNELS.compile_s)"
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         env.pop("EMOTIVE_NO_NUMBA", None)

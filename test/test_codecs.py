@@ -587,7 +587,7 @@ def test_evt3_backends_agree_on_recording(evt3_msgs):
 
 
 def test_evt3_backend_selection(monkeypatch):
-    from emotive_core.recordings import evt3_words as evt3
+    from emotive_core.recordings import evt3_numba
 
     buf, _ = encode_evt3(random_events(np.random.default_rng(7), 200))
     with pytest.raises(Evt3BackendError, match="'cuda'"):
@@ -599,11 +599,11 @@ def test_evt3_backend_selection(monkeypatch):
         raise AssertionError("the numba path ran although EMOTIVE_NO_NUMBA=1")
 
     with monkeypatch.context() as m:
-        m.setattr(evt3, "_decode_numba", boom)
+        m.setattr(evt3_numba, "decode_numba", boom)
         assert decode_evt3(buf, width=640, height=480).events.size == 200
     monkeypatch.delenv("EMOTIVE_NO_NUMBA")
     assert evt3_backend() == ("numba" if HAS_NUMBA else "numpy")
-    monkeypatch.setattr(evt3, "_numba_kernels", lambda: None)  # numba unusable
+    monkeypatch.setattr(evt3_numba.KERNELS, "get", lambda: None)  # numba unusable
     with pytest.raises(Evt3BackendError, match="numba"):
         decode_evt3(buf, width=640, height=480, backend="numba")
     assert decode_evt3(buf, width=640, height=480).events.size == 200  # auto falls back

@@ -9,26 +9,21 @@ counts into float64 arrays. The discretisations are exactly those of the numpy p
 by rounding (the voxel is summed in float32, the dtype the model consumes).
 
 Backend: numba when it imports and `EMOTIVE_NO_NUMBA` is unset (or "0"); compiled on first
-use and cached on disk (`NUMBA_CACHE_DIR` where the package dir is read-only).
+use and cached on disk (`emotive_core.numba_kernels`).
 """
 
 from __future__ import annotations
 
-import logging
 import math
-import os
-import threading
-import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from emotive_core.events import EVENT_DTYPE, InvalidEventsError, prepare_window
+from emotive_core.numba_kernels import LazyKernels, jit, readonly
 
-_log = logging.getLogger(__name__)
 _SPAN_MAX = 2**62  # windows longer than this (us) go the numpy way: no int64 overflow in t - t_start
 
 
@@ -296,83 +291,34 @@ def _normalize_py(grid: np.ndarray) -> None:
 
 
 # ------------------------------------------------------------------ backend
+@dataclass(frozen=True)
 class _Kernels:
-    def __init__(self, scatter_int: Callable, scatter_xy: Callable, normalize: Callable) -> None:
-        self.scatter_int, self.scatter_xy, self.normalize = scatter_int, scatter_xy, normalize
+    scatter_int: Callable[..., Any]
+    scatter_xy: Callable[..., Any]
+    normalize: Callable[..., Any]
 
 
-_LOCK = threading.Lock()
-_KERNELS: _Kernels | None = None
-_ERROR: str | None = None  # why numba is unusable (None: not tried yet, or fine)
-#: Seconds the first use took to compile (or load from the on-disk cache) the kernels.
-COMPILE_S: float | None = None
-
-
-def numba_disabled() -> bool:
-    """`EMOTIVE_NO_NUMBA` set to anything but "" or "0" forces the numpy path."""
-    return os.environ.get("EMOTIVE_NO_NUMBA", "") not in ("", "0")
-
-
-def _jit(fn: Callable, **options: object) -> Callable:
-    """`njit(cache=True, nogil=True)`; without an on-disk cache where no cache dir is writable."""
-    from numba import njit
-
-    try:
-        return njit(cache=True, nogil=True, **options)(fn)
-    except RuntimeError as err:  # numba: "cannot cache function ...: no locator available"
-        _log.warning("representations: numba cannot cache (%s); set NUMBA_CACHE_DIR", err)
-        return njit(cache=False, nogil=True, **options)(fn)
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    """A read-only view: one compiled signature whatever the caller's array flags."""
-    v = a.view()
-    v.flags.writeable = False
-    return v
-
-
-def _warm(k: _Kernels) -> None:
+def _build() -> _Kernels:
     """Compile (or load) the one signature of each kernel the driver uses."""
+    k = _Kernels(jit(_scatter_int_py), jit(_scatter_xy_py), jit(_normalize_py, fastmath={"reassoc"}))
     ev = np.zeros(2, dtype=EVENT_DTYPE)
     ev["t"] = [0, 1]
-    raw = _readonly(ev.view(np.uint8))
+    raw = readonly(ev.view(np.uint8))
     f32, f64 = np.zeros(2, np.float32), np.zeros(6, np.float64)
     k.scatter_int(raw, 0, 1, 1, 1, f32, 2, 1.0, f64, f64, 2.0, f64[:2], f64[:2], 2)
-    xy = _readonly(np.zeros((2, 2), np.float64))
+    xy = readonly(np.zeros((2, 2), np.float64))
     k.scatter_xy(raw, xy, 0, 1, 1, 1, f32, 2, 1.0, f64, f64, 2.0, f64[:2], f64[:2], 2, np.zeros(2, np.int64))
     k.normalize(f32)
+    return k
 
 
-def kernels() -> _Kernels | None:
-    """The compiled kernels, built once per process; None where numba is unusable."""
-    global _KERNELS, _ERROR, COMPILE_S
-    if _KERNELS is not None or _ERROR is not None:
-        return _KERNELS
-    with _LOCK:
-        if _KERNELS is not None or _ERROR is not None:
-            return _KERNELS
-        t0 = time.perf_counter()
-        try:
-            normalize = _jit(_normalize_py, fastmath={"reassoc"})  # vectorised sums
-            k = _Kernels(_jit(_scatter_int_py), _jit(_scatter_xy_py), normalize)
-            _warm(k)
-        except ImportError as err:
-            _ERROR = f"numba does not import: {err}"
-            return None
-        except Exception as err:  # noqa: BLE001 - a broken numba install must not break the representations
-            _ERROR = f"numba failed to compile the representation kernels: {type(err).__name__}: {err}"
-            warnings.warn(f"representations: {_ERROR}; using numpy", RuntimeWarning, stacklevel=3)
-            return None
-        COMPILE_S = time.perf_counter() - t0
-        _KERNELS = k
-        return k
+#: The representation kernels (`KERNELS.compile_s`: seconds the first use took).
+KERNELS: LazyKernels[_Kernels] = LazyKernels("the representation kernels", _build)
 
 
 def backend() -> Literal["numba", "numpy"]:
     """The path the representations take now (compiles the numba kernels if needed)."""
-    if numba_disabled():
-        return "numpy"
-    return "numba" if kernels() is not None else "numpy"
+    return KERNELS.backend()
 
 
 # ------------------------------------------------------------------ driver
@@ -413,7 +359,7 @@ def accumulate(
     pass raise the same InvalidEventsError as `prepare_window` (it is called to word it).
     Counts must already be checked (integers >= 1, or 0 for "not asked").
     """
-    if not _LAYOUT_OK or numba_disabled() or not isinstance(events, np.ndarray):
+    if not _LAYOUT_OK or not isinstance(events, np.ndarray):
         return None
     if events.dtype != EVENT_DTYPE or events.ndim != 1 or events.size == 0:
         return None
@@ -428,8 +374,8 @@ def accumulate(
         xy = np.asarray(xy)
         if xy.ndim != 2 or xy.shape != (events.size, 2) or xy.dtype.kind != "f":
             return None
-        xy = _readonly(np.ascontiguousarray(xy, dtype=np.float64))
-    k = kernels()
+        xy = readonly(np.ascontiguousarray(xy, dtype=np.float64))
+    k = KERNELS.select("auto")
     if k is None:
         return None
     span = float(t_end - t_start)
@@ -452,7 +398,7 @@ def accumulate(
         max(num_subblocks, 1),
     )
     dropped = 0
-    raw = _readonly(np.ascontiguousarray(events).view(np.uint8))
+    raw = readonly(np.ascontiguousarray(events).view(np.uint8))
     if xy is None:
         bad = int(k.scatter_int(raw, t_start, t_end, height, width, *args))
     else:
@@ -474,11 +420,11 @@ def accumulate(
 
 def normalize_inplace(grid: np.ndarray) -> np.ndarray:
     """E-RAFT normalisation of a C-contiguous float32 voxel in place (numba); returns it."""
-    k = kernels()
+    k = KERNELS.get()
     if k is None:  # only reached after accumulate() succeeded, so numba works
-        raise RuntimeError(f"numba kernels unavailable: {_ERROR}")
+        raise RuntimeError(f"numba kernels unavailable: {KERNELS.error}")
     k.normalize(grid.reshape(-1))
     return grid
 
 
-__all__ = ["COMPILE_S", "Accumulated", "accumulate", "backend", "normalize_inplace", "numba_disabled"]
+__all__ = ["KERNELS", "Accumulated", "accumulate", "backend", "normalize_inplace"]
