@@ -4,11 +4,13 @@ the report compares them sample for sample (paper section 4.1).
     emotive-eval --checkpoint emotive=out/a/model.pt --checkpoint out/b/model.pt --baseline zero \\
                  --data DATA --split test --out out/eval
 
-Metrics per model, overall, per sequence and per condition: EPE, Fl, 1/2/3PE (flow_valid), log-mid
+Metrics per model, overall, per sequence and per condition, scored per sample by
+`scoring.score_window` (the rule every command uses): EPE, Fl, 1/2/3PE (flow_valid), log-mid
 (Expansion's `|ln M_gt| < ln 2` rule, the paper's comparison) and log-mid over every valid `M_gt`
-(`log_mid_all`), each dense (@D) and event-masked (@S: pixels with an event in the current window,
-prefix `s_`); EPE3D, ACC@0.05 (absolute) and ACC@0.05 (5 cm or 5 %) where depth and K exist. Error
-vs ground-truth flow magnitude (the supplementary's figure: mean and std of the EPE per 10 px bin).
+(`log_mid_all`), EPE3D, ACC@0.05 (absolute) and ACC@0.05 (5 cm or 5 %) where depth and K exist,
+each dense (@D) and event-masked (@S: pixels with an event in the current window, prefix `s_`).
+Error vs ground-truth flow magnitude (the supplementary's figure: mean and std of the EPE per 10 px
+bin).
 
 Out dir: `metrics.json`, `metrics.md`, `error_vs_amplitude.png`, `per_condition_epe.png`,
 `per_condition_log_mid.png`, `samples/*.png` (prediction beside ground truth).
@@ -37,7 +39,8 @@ from emotive_core.data.loader import inputs_from_sample, targets_from_sample
 from emotive_core.data.sample import Sample
 from emotive_core.errors import EmotiveError
 from emotive_core.io_utils import atomic_write
-from emotive_core.metrics import MetricAccumulator, event_mask, log_mid, mid_valid_mask
+from emotive_core.metrics import MetricAccumulator
+from emotive_core.scoring import WindowTruth, score_window
 
 __all__ = ["EvalError", "EvalModel", "zero_baseline", "load_model", "evaluate", "write_report", "main",
            "AMPLITUDE_EDGES", "BASELINES"]
@@ -138,27 +141,9 @@ class _Amplitude:
                 "std_epe": np.sqrt(np.maximum(var, 0.0)).tolist(), "pixels": self.n.tolist()}
 
 
-def _update(acc: MetricAccumulator, flow: np.ndarray, mid: np.ndarray, tg: dict[str, np.ndarray],
-            emask: np.ndarray, sample: Sample) -> None:
-    fv = tg["flow_valid"]
-    acc.update_flow(flow, tg["flow"], fv)
-    acc.update_flow(flow, tg["flow"], fv & emask, prefix="s_")
-    if tg["mid_valid"].any():
-        mid_p = np.maximum(mid, 1e-6)  # a trained model's M is positive; guard ln against a raw net
-        for prefix, mask in (("", tg["mid_valid"]), ("s_", tg["mid_valid"] & emask)):
-            acc.update_mid(mid_p, tg["mid"], mid_valid_mask(tg["mid"], mask), prefix=prefix)
-            all_m = mid_valid_mask(tg["mid"], mask, max_log=None)
-            acc.add(prefix + "log_mid_all", log_mid(mid_p, tg["mid"], all_m, reduction="none"), all_m.sum())
-        if sample.depth is not None and sample.K is not None:
-            from emotive_core.scene_flow import metric_scene_flow
-
-            depth = np.asarray(sample.depth, dtype=np.float64)
-            dvalid = fv & tg["mid_valid"] & np.isfinite(depth) & (depth > 0)
-            d = np.where(dvalid, depth, 1.0)
-            sf_p = metric_scene_flow(flow.astype(np.float64), mid_p.astype(np.float64), sample.K, d).numpy()
-            sf_g = metric_scene_flow(tg["flow"].astype(np.float64), tg["mid"].astype(np.float64), sample.K,
-                                     d).numpy()
-            acc.update_scene_flow(sf_p, sf_g, dvalid)
+def _update(acc: MetricAccumulator, flow: np.ndarray, mid: np.ndarray, sample: Sample) -> None:
+    truth = WindowTruth(sample.flow, sample.flow_valid, sample.mid, sample.mid_valid, sample.depth, sample.K)
+    acc.add_score(score_window(flow, mid, truth, sample.events_curr))
 
 
 def _nan_to_none(obj: Any) -> Any:
@@ -209,7 +194,6 @@ def evaluate(models: Sequence[EvalModel], dataset: Any, out_dir: str | os.PathLi
     for i in it:
         sample: Sample = dataset[i]
         tg = {k: v.numpy() for k, v in targets_from_sample(sample).items()}
-        emask = event_mask(sample.events_curr, tuple(sample.sensor_size))
         seq = sample.sequence or "?"
         cond = sample.condition or "unknown"
         samples_per_cond[cond] = samples_per_cond.get(cond, 0) + 1
@@ -219,7 +203,7 @@ def evaluate(models: Sequence[EvalModel], dataset: Any, out_dir: str | os.PathLi
             flow, mid = m.predict(sample, dev, cache)
             for acc in (overall[m.name], per_seq[m.name].setdefault(seq, MetricAccumulator()),
                         per_cond[m.name].setdefault(cond, MetricAccumulator())):
-                _update(acc, flow, mid, tg, emask, sample)
+                _update(acc, flow, mid, sample)
             amp[m.name].add(flow, tg["flow"], tg["flow_valid"])
             if i in vis_at:
                 preds[m.name] = (flow, mid)

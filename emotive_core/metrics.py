@@ -19,11 +19,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from emotive_core.errors import EmotiveError
+
+if TYPE_CHECKING:
+    from emotive_core.scoring import WindowScore
 
 Reduction = Literal["image", "pixel", "none"]
 #: Fl outlier rule (KITTI / the paper's "f1"): error > 3 px AND > 5 % of |gt|.
@@ -243,11 +246,11 @@ def event_mask(events: object, sensor_size: tuple[int, int]) -> np.ndarray:
 
 
 class MetricAccumulator:
-    """Collects per-image metric values and valid counts over a data set.
+    """Collects per-image metric values and valid counts over a data set (per recording, split ...).
 
     `means("image")` averages the per-image values (images without valid pixels skipped);
-    `means("pixel")` weights them by valid-pixel count (pooled over all pixels). Keys:
-    `prefix + name`, e.g. `"epe"`, `"fl"`, `"1pe"`, `"log_mid"`, `"epe3d"`, `"acc3d"`, `"acc3d_rel"`.
+    `means("pixel")` weights them by valid-pixel count (pooled over all pixels). Keys: the names
+    of `scoring.score_window`, e.g. `"epe"`, `"fl"`, `"1pe"`, `"log_mid"`, `"epe3d"`, `"s_epe"`.
     """
 
     def __init__(self) -> None:
@@ -263,31 +266,10 @@ class MetricAccumulator:
         self._values.setdefault(name, []).append(v)
         self._counts.setdefault(name, []).append(c)
 
-    def update_flow(self, pred: object, gt: object, valid: object = None, prefix: str = "") -> None:
-        """EPE, Fl and 1/2/3PE of a flow batch."""
-        p, g, v = _pair(pred, gt, valid, 2)
-        err = _endpoint_error(p, g)
-        mag = np.sqrt((g**2).sum(axis=1))
-        self.add(prefix + "epe", *_per_image(err, v))
-        self.add(prefix + "fl", *_per_image(100.0 * ((err > FL_ABS_PX) & (err > FL_REL * mag)), v))
-        for thr in (1, 2, 3):
-            self.add(f"{prefix}{thr}pe", *_per_image(100.0 * (err > thr), v))
-
-    def update_mid(self, pred: object, gt: object, valid: object = None, prefix: str = "") -> None:
-        """log-mid of a motion-in-depth batch (`valid` as in `log_mid`)."""
-        means = log_mid(pred, gt, valid, reduction="none")
-        g = _batched("gt", _np("gt", gt), None)
-        v = _valid_mask(valid, g.shape) & np.isfinite(g) & (g > 0)
-        self.add(prefix + "log_mid", means, v.sum(axis=(1, 2)))
-
-    def update_scene_flow(self, pred: object, gt: object, valid: object = None, prefix: str = "") -> None:
-        """EPE3D, ACC@0.05 (absolute) and ACC@0.05 with the 5 % rule of a scene-flow batch."""
-        p, g, v = _pair(pred, gt, valid, 3)
-        err = _endpoint_error(p, g)
-        rel = err < ACC3D_REL * np.sqrt((g**2).sum(axis=1))
-        self.add(prefix + "epe3d", *_per_image(err, v))
-        self.add(prefix + "acc3d", *_per_image(100.0 * (err < ACC3D_THRESHOLD_M), v))
-        self.add(prefix + "acc3d_rel", *_per_image(100.0 * ((err < ACC3D_THRESHOLD_M) | rel), v))
+    def add_score(self, score: WindowScore) -> None:
+        """Add every metric of one window's `scoring.score_window` result."""
+        for name, value in score.values.items():
+            self.add(name, value, score.counts[name])
 
     def means(self, reduction: Literal["image", "pixel"] = "image") -> dict[str, float]:
         """Data-set means per metric name (NaN for a metric without any valid pixel)."""

@@ -363,7 +363,8 @@ def validate(model: nn.Module, dataset: SampleDataset, indices: Sequence[int], d
              iters: int | None = None) -> dict[str, float]:
     """EPE / Fl (flow_valid) and log-mid (Expansion's |ln M_gt| < ln 2 rule) over `indices`, one
     sample at a time (full sensor size)."""
-    from emotive_core.metrics import MetricAccumulator, mid_valid_mask
+    from emotive_core.metrics import MetricAccumulator
+    from emotive_core.scoring import WindowTruth, score_window
 
     net = _unwrap(model)
     was_training = net.training
@@ -373,11 +374,9 @@ def validate(model: nn.Module, dataset: SampleDataset, indices: Sequence[int], d
         item = collate_items([dataset[i]])
         inputs, targets = split_batch(item, device)
         out = net(inputs, iters=iters, all_outputs=False)[-1]
-        acc.update_flow(out.flow.float().cpu(), targets["flow"].cpu(), targets["flow_valid"].cpu())
-        gt_mid = targets["mid"].cpu().numpy()
-        mvalid = mid_valid_mask(gt_mid, targets["mid_valid"].cpu().numpy())
-        if mvalid.any():
-            acc.update_mid(out.motion_in_depth[:, 0].float().cpu().clamp_min(1e-6), gt_mid, mvalid)
+        tg = {k: targets[k][0].cpu() for k in ("flow", "flow_valid", "mid", "mid_valid")}
+        truth = WindowTruth(tg["flow"], tg["flow_valid"], tg["mid"], tg["mid_valid"])
+        acc.add_score(score_window(out.flow[0].float().cpu(), out.motion_in_depth[0, 0].float().cpu(), truth))
     net.train(was_training)
     means = acc.means("image")
     return {k: means[k] for k in ("epe", "fl", "log_mid") if k in means}

@@ -126,10 +126,10 @@ class GtEvaluator:
     """Match predictions to ground truth by stamp and accumulate the metrics of section 4.1.
 
     GT flow / motion in depth are stamped at the window end (= the prediction's stamp), GT depth
-    at the window start. Invalid GT is NaN (flow, M) or 0 (depth). Metrics: EPE, Fl, 1/2/3PE
-    (flow), log-mid (M, Expansion's |ln M_gt| < ln 2 rule), EPE3D / ACC@0.05 (metric scene flow
-    from flow, M, K and the GT depth), dense and, when the window's events are given,
-    event-masked (`ev_` prefix). `keep_pairs` keeps the last matched (pred, GT) arrays for figures.
+    at the window start. Invalid GT is NaN (flow, M) or 0 (depth). Each matched window is scored
+    by `emotive_core.scoring.score_window` (the metrics and masks of `emotive-eval`), dense and,
+    when the window's events are given, event-masked (`s_` prefix). `keep_pairs` keeps the last
+    matched (pred, GT) arrays for figures.
     """
 
     def __init__(self, tolerance_us: int = 10_000, keep_pairs: int = 0) -> None:
@@ -196,54 +196,28 @@ class GtEvaluator:
         return None if key is None else (key, pool[key])
 
     def _try(self, p: _Pending) -> bool:
-        from emotive_core.metrics import event_mask, mid_valid_mask
-        from emotive_core.scene_flow import metric_scene_flow
+        from emotive_core.scoring import WindowTruth, score_window
 
         hit = self._take("flow", p.stamp_ns)
         if hit is None:
             return False
         gt_stamp, gt_flow = hit
         del self.gt["flow"][gt_stamp]
-        H, W = gt_flow.shape[1:]
-        if p.flow.shape != (2, H, W):
+        if p.flow.shape != gt_flow.shape:
             raise ProcessError(f"prediction {p.flow.shape} and GT flow {gt_flow.shape} differ in size")
-        flow_valid = np.isfinite(gt_flow).all(axis=0)
-        gflow = np.where(flow_valid, gt_flow, 0.0)
-        masks = {"": np.ones((H, W), bool)}
-        if p.events is not None:
-            masks["ev_"] = event_mask(p.events, (H, W))
-        row: dict[str, Any] = {"stamp_ns": p.stamp_ns, "gt_offset_us": (p.stamp_ns - gt_stamp) / 1000.0}
-        for prefix, m in masks.items():
-            self.acc.update_flow(p.flow, gflow, flow_valid & m, prefix=prefix)
-        err = np.linalg.norm(p.flow - gflow, axis=0)
-        row["epe"] = float(err[flow_valid].mean()) if flow_valid.any() else math.nan
+        gmid = depth = None
         mid_hit = self._take("motion_in_depth", gt_stamp)
-        gmid = mvalid = None
         if mid_hit is not None:
             del self.gt["motion_in_depth"][mid_hit[0]]
             gmid = mid_hit[1]
-            mvalid = mid_valid_mask(gmid, flow_valid)
-            pmid = np.maximum(np.nan_to_num(p.mid, nan=1.0), 1e-6)
-            g1 = np.where(mvalid, gmid, 1.0)
-            for prefix, m in masks.items():
-                self.acc.update_mid(pmid, g1, mvalid & m, prefix=prefix)
-            row["log_mid"] = (
-                float(1e4 * np.abs(np.log(pmid[mvalid]) - np.log(g1[mvalid])).mean())
-                if mvalid.any()
-                else math.nan
-            )
             depth_hit = self._take("depth", gt_stamp - p.window_us * 1000)
             if depth_hit is not None and p.K is not None:
                 del self.gt["depth"][depth_hit[0]]
                 depth = depth_hit[1]
-                svalid = mvalid & np.isfinite(depth) & (depth > 0)
-                z = np.where(svalid, depth, 0.0)
-                sf_gt = metric_scene_flow(gflow, g1, p.K, z).numpy()
-                sf_pred = metric_scene_flow(p.flow, pmid, p.K, z).numpy()
-                for prefix, m in masks.items():
-                    self.acc.update_scene_flow(sf_pred, sf_gt, svalid & m, prefix=prefix)
-                if svalid.any():
-                    row["epe3d"] = float(np.linalg.norm(sf_pred - sf_gt, axis=0)[svalid].mean())
+        score = score_window(p.flow, p.mid, WindowTruth(gt_flow, None, gmid, None, depth, p.K), p.events)
+        self.acc.add_score(score)
+        row: dict[str, Any] = {"stamp_ns": p.stamp_ns, "gt_offset_us": (p.stamp_ns - gt_stamp) / 1000.0}
+        row.update({k: score.values[k] for k in ("epe", "log_mid", "epe3d") if k in score.values})
         self.rows.append(row)
         if self.keep_pairs:
             self.pairs.append(
@@ -253,8 +227,11 @@ class GtEvaluator:
                     "gt_flow": gt_flow,
                     "mid": p.mid,
                     "gt_mid": gmid,
-                    "mid_valid": mvalid,
+                    "mid_valid": score.mid_valid,
                     "K": p.K,
+                    "depth": depth,
+                    "scene_flow": score.scene_flow,
+                    "scene_valid": score.scene_valid,
                 }
             )
             del self.pairs[: -self.keep_pairs]
@@ -304,8 +281,10 @@ _METRIC_ROWS = (
 
 def metrics_markdown(report: dict[str, Any], title: str = "EMoTive metrics") -> str:
     """A markdown table (dense and event-masked) of `GtEvaluator.report()`."""
+    from emotive_core.scoring import EVENT_MASKED
+
     m = report["metrics"]
-    has_ev = any(k.startswith("ev_") for k in m)
+    has_ev = any(k.startswith(EVENT_MASKED) for k in m)
 
     def fmt(v: float | None) -> str:
         return "n/a" if v is None else f"{v:.3f}"
@@ -330,7 +309,7 @@ def metrics_markdown(report: dict[str, Any], title: str = "EMoTive metrics") -> 
     for key, label in _METRIC_ROWS:
         if key not in m:
             continue
-        cells = [label, fmt(m[key])] + ([fmt(m.get("ev_" + key))] if has_ev else [])
+        cells = [label, fmt(m[key])] + ([fmt(m.get(EVENT_MASKED + key))] if has_ev else [])
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     return "\n".join(lines)

@@ -124,6 +124,7 @@ def _read_outputs(bag: Path) -> tuple[dict[int, np.ndarray], dict[int, np.ndarra
 def _evaluate(
     input_bag: Path, flows: dict[int, np.ndarray], mids: dict[int, np.ndarray], K: np.ndarray
 ) -> Any:
+    """The node's outputs scored against the input bag's GT (`GtEvaluator`, pairs kept for figures)."""
     from emotive_ros.bag_convert import gt_topics
     from emotive_ros.bag_process import GtEvaluator
     from msg_adapters import images
@@ -136,11 +137,10 @@ def _evaluate(
             for m in iter_messages(reader, topic):
                 arr = images.image_to_flow(m.msg) if kind == "flow" else images.image_to_numpy(m.msg)
                 ev.add_gt(kind, stamp_to_ns(m.msg.header.stamp), arr)
-    depths = dict(ev.gt["depth"])  # kept for the bird's-eye view (the evaluator consumes them)
     for stamp in sorted(flows):
         if stamp in mids:
             ev.add_prediction(stamp, 100_000, flows[stamp], mids[stamp], None, K)
-    return ev, depths
+    return ev
 
 
 def bev_figure(
@@ -204,13 +204,14 @@ def arrow_key_length(lengths: np.ndarray) -> float:
     return float(min((m * 10.0**k for m in (1, 2, 5, 10)), key=lambda c: abs(np.log(c / ref))))
 
 
-def _pictures(out: Path, pair: dict[str, Any], depth: np.ndarray | None, K: np.ndarray) -> list[Path]:
+def _pictures(out: Path, pair: dict[str, Any], K: np.ndarray) -> list[Path]:
+    """Prediction beside GT of one `GtEvaluator` pair: flow, M and, where the window was scored in
+    3D, the bird's-eye view of the scored scene flow (`score_window`'s, on its pixels)."""
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
     from matplotlib.patches import Circle
 
-    from emotive_core.scene_flow import metric_scene_flow
     from emotive_core.viz import flow_to_rgb, mid_to_rgb, save_figure
 
     written = []
@@ -275,13 +276,10 @@ def _pictures(out: Path, pair: dict[str, Any], depth: np.ndarray | None, K: np.n
             "motion in depth Z1/Z0 (ln M in +-ln 2; red receding, blue approaching)",
             mid_key,
         )
-        if depth is not None:
-            valid = mvalid & np.isfinite(depth) & (depth > 0)
-            z = np.where(valid, depth, 0.0)
-            gm = np.where(mvalid, pair["gt_mid"], 1.0)
-            pm = np.maximum(np.nan_to_num(pair["mid"], nan=1.0), 1e-6)
-            sf_pred = metric_scene_flow(pair["flow"], pm, K, z).numpy()
-            sf_gt = metric_scene_flow(g, gm, K, z).numpy()
+        if pair.get("scene_flow") is not None:
+            sf_pred, sf_gt = pair["scene_flow"]
+            valid = pair["scene_valid"]
+            z = np.where(valid, pair["depth"], 0.0)
             bev_figure(out / "scene_flow_bev.png", K, z, sf_pred, sf_gt, valid)
             written.append(out / "scene_flow_bev.png")
     return written
@@ -454,7 +452,7 @@ def run_demo(
 
     # 4: metrics and pictures
     flows, mids, diag = _read_outputs(out_bag)
-    ev, depths = _evaluate(input_bag, flows, mids, K)
+    ev = _evaluate(input_bag, flows, mids, K)
     rep = ev.report()
     random_init = "RANDOM INIT" in diag.get("model", "") or (not checkpoint and _default_is_random())
     rep.update(
@@ -473,8 +471,7 @@ def run_demo(
     written["metrics (json)"] = json_path
     if ev.pairs:
         pair = ev.pairs[len(ev.pairs) // 2]
-        depth = depths.get(_nearest_key(depths, pair["stamp_ns"] - 100_000_000))
-        for p in _pictures(out, pair, depth, K):
+        for p in _pictures(out, pair, K):
             written[p.stem] = p
     else:
         _log("no output matched a GT window: no pictures")
@@ -488,13 +485,6 @@ def run_demo(
         print(f"{name:<20} {path}")
     print(f"total {time.monotonic() - t_start:.0f} s")
     return written
-
-
-def _nearest_key(d: dict[int, Any], target: int) -> int | None:
-    if not d:
-        return None
-    k = min(d, key=lambda s: abs(s - target))
-    return k if abs(k - target) <= 10_000_000 else None
 
 
 def _default_is_random() -> bool:

@@ -269,7 +269,7 @@ def test_metrics_report_against_numpy(carla: tuple[Path, Path], tmp_path: Path) 
     assert m["epe"] == pytest.approx(0.0, abs=1e-6) and m["fl"] == 0.0
     assert m["log_mid"] == pytest.approx(0.0, abs=1e-3) and m["epe3d"] == pytest.approx(0.0, abs=1e-6)
     assert m["acc3d"] == 100.0
-    assert m["ev_epe"] == pytest.approx(0.0, abs=1e-6)  # event-masked too
+    assert m["s_epe"] == pytest.approx(0.0, abs=1e-6)  # event-masked too
     # the report is not overwritten without force
     report_paths(tmp_path / "zero2")[0].write_text("{}")
     with pytest.raises(ProcessError, match="zero2.metrics.json exists"):

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from emotive_core.scoring import WindowTruth, score_window
 from emotive_ros.demo import _pictures, arrow_key_length
 
 
@@ -23,16 +24,21 @@ def test_pictures_have_a_key_panel(tmp_path: Path) -> None:
     H, W = 48, 64
     yy, xx = np.mgrid[0:H, 0:W]
     gt = np.stack([(xx - 32) / 8.0, (yy - 24) / 8.0]).astype(np.float32)
+    K = np.array([[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]])
+    depth, gt_mid, mid = np.full((H, W), 5.0), np.full((H, W), 0.9), np.full((H, W), 0.95)
+    score = score_window(0.9 * gt, mid, WindowTruth(gt, None, gt_mid, None, depth, K))  # as GtEvaluator
     pair = {
         "gt_flow": gt,
         "flow": 0.9 * gt,
         "stamp_ns": 10**9,
-        "gt_mid": np.full((H, W), 0.9),
-        "mid": np.full((H, W), 0.95),
-        "mid_valid": np.ones((H, W), bool),
+        "gt_mid": gt_mid,
+        "mid": mid,
+        "mid_valid": score.mid_valid,
+        "depth": depth,
+        "scene_flow": score.scene_flow,
+        "scene_valid": score.scene_valid,
     }
-    K = np.array([[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]])
-    paths = _pictures(tmp_path, pair, np.full((H, W), 5.0), K)
+    paths = _pictures(tmp_path, pair, K)
     assert [p.name for p in paths] == ["flow.png", "motion_in_depth.png", "scene_flow_bev.png"]
     flow = np.asarray(Image.open(tmp_path / "flow.png").convert("RGB")).astype(int)
     # the key (right fifth of the picture) holds the wheel's saturated hues: red, green, blue

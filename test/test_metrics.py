@@ -128,24 +128,11 @@ def test_event_mask_and_sparse_metrics() -> None:
 
 def test_accumulator_image_and_pixel_means() -> None:
     acc = MetricAccumulator()
-    acc.update_flow(PRED[:1], GT[:1], VALID[:1])
-    acc.update_flow(PRED[1], GT[1], VALID[1])
-    acc.update_flow(PRED[1], GT[1], np.zeros((1, 3)))  # no valid pixel: skipped
-    acc.update_scene_flow(SF_PRED, SF_GT)
-    acc.update_mid(np.array([[math.e, 2.0]]), np.array([[1.0, 2.0]]))
-    img = acc.means()
-    assert img["epe"] == pytest.approx((13 / 3 + 1.5) / 2)
-    assert img["fl"] == pytest.approx(100 / 3)
-    assert img["2pe"] == pytest.approx(50.0)
-    assert img["epe3d"] == pytest.approx(0.25 / 3)
-    assert img["acc3d"] == pytest.approx(100 / 3) and img["acc3d_rel"] == pytest.approx(200 / 3)
-    assert img["log_mid"] == pytest.approx(5000.0)
-    pix = acc.means("pixel")
-    assert pix["epe"] == pytest.approx(16 / 5) and pix["fl"] == pytest.approx(40.0)
+    acc.add("epe", epe(PRED, GT, VALID, reduction="none"), VALID.sum(axis=(1, 2)))
+    acc.add("epe", float("nan"), 0)  # an image without a valid pixel: skipped
+    img, pix = acc.means(), acc.means("pixel")
+    assert img["epe"] == pytest.approx((13 / 3 + 1.5) / 2) and pix["epe"] == pytest.approx(16 / 5)
     assert acc.num_images()["epe"] == 2
-    sparse = MetricAccumulator()
-    sparse.update_flow(PRED, GT, VALID & np.array([[True, False, True]]), prefix="S_")
-    assert sparse.means()["S_epe"] == pytest.approx((4.5 + 1.0) / 2)
 
 
 @pytest.mark.parametrize(
