@@ -104,27 +104,51 @@ def _decode_py(
     un = np.uint64(n)
     one = np.uint64(1)
     i = np.uint64(0)
-    if not valid:
-        # upstream findValidTime: only time words count until a TIME_HIGH then a TIME_LOW
-        seen_high = False
-        while i < un:
-            w = np.int64(words[i])
-            i += one
-            c = w >> 12
-            v = w & 0xFFF
-            if c == TIME_HIGH:
-                last = high & 0xFFF
-                if v < last and last - v > WRAP_TOLERANCE:
-                    high += 1 << 12
-                    wraps += 1
-                high = (high & ~0xFFF) | v
-                seen_high = True
-            elif c == TIME_LOW:
-                low = v
+    k = np.uint64(0)
+    k_vec = np.uint64(0)  # events from vector words
+    oor = 0  # from vector words; those of ADDR_X words follow from n_x at the end
+    seen_high = False
+    t = (high << 12) | low  # the time of the next event; its low 12 bits are the last TIME_LOW
+    while i < un:
+        if valid:
+            hi = high << 12
+            t = hi | (t & 0xFFF)
+            while i < un:  # ADDR_X, ADDR_Y, TIME_LOW (and words without effect), without a branch
+                w = np.int64(words[i])
+                f = np.int64(flags[w >> 12])
+                if f & 8:
+                    break
+                i += one
+                v = w & 0xFFF
+                x = v & 0x7FF
+                e = events[k]  # a candidate event; only an ADDR_X inside the sensor keeps it
+                e.x = x
+                e.y = y
+                e.t = t
+                e.p = v >> 11
+                k += np.uint64(f & np.int64((x < width) & (y < height)))  # f & 1: ADDR_X
+                y ^= (x ^ y) & -((f >> 1) & 1)  # ADDR_Y
+                t ^= ((hi | v) ^ t) & -((f >> 2) & 1)  # TIME_LOW
+            if i >= un:
+                break
+        w = np.int64(words[i])
+        i += one
+        c = w >> 12
+        v = w & 0xFFF
+        if c == TIME_HIGH:
+            last = high & 0xFFF
+            if v < last and last - v > WRAP_TOLERANCE:
+                high += 1 << 12
+                wraps += 1
+            high = (high & ~0xFFF) | v
+            seen_high = True
+        elif not valid:
+            # upstream findValidTime: only time words count until a TIME_HIGH then a TIME_LOW
+            if c == TIME_LOW:
+                t = (high << 12) | v
                 if seen_high:
                     valid = True
-                    first = (high << 12) | low
-                    break
+                    first = t
             elif c == ADDR_X:
                 before += 1
                 before_x += 1
@@ -134,36 +158,7 @@ def _decode_py(
                 before += np.int64(popcount[v & 0xFF])
             elif (UNKNOWN_BITS >> c) & 1:
                 unknown += 1
-    k = np.uint64(0)
-    k_vec = np.uint64(0)  # events from vector words
-    oor = 0  # from vector words; those of ADDR_X words follow from n_x at the end
-    t = (high << 12) | low
-    while i < un:
-        hi = high << 12
-        t = hi | (t & 0xFFF)
-        while i < un:  # ADDR_X, ADDR_Y, TIME_LOW (and words without effect), without a branch
-            w = np.int64(words[i])
-            f = np.int64(flags[w >> 12])
-            if f & 8:
-                break
-            i += one
-            v = w & 0xFFF
-            x = v & 0x7FF
-            e = events[k]  # a candidate event; only an ADDR_X inside the sensor keeps it
-            e.x = x
-            e.y = y
-            e.t = t
-            e.p = v >> 11
-            k += np.uint64(f & np.int64((x < width) & (y < height)))  # f & 1: ADDR_X
-            y ^= (x ^ y) & -((f >> 1) & 1)  # ADDR_Y
-            t ^= ((hi | v) ^ t) & -((f >> 2) & 1)  # TIME_LOW
-        if i >= un:
-            break
-        w = np.int64(words[i])
-        i += one
-        c = w >> 12
-        v = w & 0xFFF
-        if c == VECT_12 or c == VECT_8:
+        elif c == VECT_12 or c == VECT_8:
             nbits = 12 if c == VECT_12 else 8
             bits = v & ((1 << nbits) - 1)
             if y < height:
@@ -185,12 +180,6 @@ def _decode_py(
         elif c == VECT_BASE_X:
             base = v & 0x7FF
             pol = v >> 11
-        elif c == TIME_HIGH:
-            last = high & 0xFFF
-            if v < last and last - v > WRAP_TOLERANCE:
-                high += 1 << 12
-                wraps += 1
-            high = (high & ~0xFFF) | v
         elif c == EXT_TRIGGER:
             triggers[nt].t = t
             triggers[nt].edge = v & 1
