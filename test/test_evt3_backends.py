@@ -76,6 +76,10 @@ def test_backends_agree_on_large_random_streams(seed: int) -> None:
         assert (a.out_of_range, a.unknown_words, a.before_valid_time, a.wraps) == (
             b.out_of_range, b.unknown_words, b.before_valid_time, b.wraps)
         assert a.state == b.state
+    # the whole stream in one call (400 k words), the same results
+    one, ref_one = (decode_packets(words, np.array([], int), width, height, b)[0] for b in ("numba", "numpy"))
+    assert np.array_equal(one.events, ref_one.events) and one.state == ref_one.state
+    assert one.out_of_range == ref_one.out_of_range and np.array_equal(one.triggers, ref_one.triggers)
     # the streams exercise what they claim to
     total = {k: sum(getattr(r, k) for r in nb) for k in ("out_of_range", "unknown_words", "wraps")}
     assert all(v > 0 for v in total.values()), total
