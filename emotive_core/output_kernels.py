@@ -14,14 +14,13 @@ their numpy path.
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import Callable
 
 import numpy as np
 
-from emotive_core.representations.jit import _jit, numba_disabled
+from emotive_core.numba_kernels import LazyKernels, jit
 
-__all__ = ["available", "colour_index_bgr", "flow_wheel_bgr", "scene_flow_block"]
+__all__ = ["KERNELS", "available", "colour_index_bgr", "flow_wheel_bgr", "scene_flow_block"]
 
 
 def _scene_flow_py(
@@ -92,37 +91,23 @@ def _colour_index_py(mid: np.ndarray, inv_span: float, lut: np.ndarray, out: np.
 
 class _Compiled:
     def __init__(self) -> None:
-        self.scene_flow: Callable = _jit(_scene_flow_py)
-        self.max_radius: Callable = _jit(_max_radius_py)
-        self.flow_wheel: Callable = _jit(_flow_wheel_py)
-        self.colour_index: Callable = _jit(_colour_index_py)
+        self.scene_flow: Callable = jit(_scene_flow_py)
+        self.max_radius: Callable = jit(_max_radius_py)
+        self.flow_wheel: Callable = jit(_flow_wheel_py)
+        self.colour_index: Callable = jit(_colour_index_py)
 
 
-_LOCK = threading.Lock()
-_COMPILED: _Compiled | None = None
-_FAILED = False
-
-
-def _kernels() -> _Compiled | None:
-    global _COMPILED, _FAILED
-    if numba_disabled() or _FAILED:
-        return None
-    with _LOCK:
-        if _COMPILED is None and not _FAILED:
-            try:
-                _COMPILED = _Compiled()
-            except ImportError:
-                _FAILED = True
-    return _COMPILED
+#: The compiled kernels (compiled lazily, per signature, on their first call).
+KERNELS: LazyKernels[_Compiled] = LazyKernels("the output kernels", _Compiled)
 
 
 def available() -> bool:
-    """True where the numba kernels can be used (numba imports, `EMOTIVE_NO_NUMBA` unset)."""
-    return _kernels() is not None
+    """True where the numba kernels are used ("auto": numba imports, `EMOTIVE_NO_NUMBA` unset)."""
+    return KERNELS.select("auto") is not None
 
 
 def _need() -> _Compiled:
-    k = _kernels()
+    k = KERNELS.select("auto")
     if k is None:
         raise RuntimeError("output kernels: numba is unavailable or disabled (check available() first)")
     return k
