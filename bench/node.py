@@ -167,7 +167,7 @@ def run_node(predictor, packets, params: dict) -> dict[str, float]:
     sent = [0.0] * len(msgs)
     spinner_tid = spinners[0].native_id
     node_tids = [t for t in (spinner_tid, node._worker.native_id, node._decoder_thread.native_id) if t]
-    cpu0 = sum(_thread_cpu_s(t) for t in node_tids)
+    cpu0 = {t: _thread_cpu_s(t) for t in node_tids}
     start = time.perf_counter()
     for k, msg in enumerate(msgs):
         delay = start + k * 1e-3 - time.perf_counter()
@@ -187,7 +187,8 @@ def run_node(predictor, packets, params: dict) -> dict[str, float]:
             break
         time.sleep(0.02)
     received_packets = node.pipeline.decoder.stats.packets
-    cpu = sum(_thread_cpu_s(t) for t in node_tids) - cpu0
+    per_thread = [_thread_cpu_s(t) - cpu0[t] for t in node_tids]  # executor, worker, decode
+    cpu = sum(per_thread)
     total_wall = time.perf_counter() - start
     lat = []
     for stamp, t_arr in arrivals.items():
@@ -208,6 +209,7 @@ def run_node(predictor, packets, params: dict) -> dict[str, float]:
         rtf=((stamps[-1] - stamps[0]) * 1e-9 / span_arrival) if span_arrival > 0 else float("nan"),
         lost_packets=len(msgs) - received_packets,
         cpu_per_window=cpu / max(c.queued, 1),
+        split=[v / max(c.queued, 1) for v in per_thread],
         cpu_share=cpu / total_wall,
         rss=_rss_mib(),
     )
@@ -257,7 +259,7 @@ def main() -> None:
     )
     head = (
         f"{'row':14} {'busy':>4} {'windows':>7} {'publ':>4} {'drop':>4} {'lost':>4} {'lat med':>8} "
-        f"{'lat max':>8} {'RTF':>5} {'CPU/win':>8} {'CPU':>5} {'RSS MiB':>7} {'bare':>7}"
+        f"{'lat max':>8} {'RTF':>5} {'CPU/win':>8} {'exec/work/dec':>14} {'CPU':>5} {'RSS MiB':>7} {'bare':>7}"
     )
     print(head)
     print("-" * len(head))
@@ -287,6 +289,7 @@ def main() -> None:
                 f"{name:14} {'yes' if busy else 'no':>4} {r['completed']:7d} {r['published']:4d} "
                 f"{r['dropped']:4d} {r['lost_packets']:4d} {r['lat_med'] * 1e3:6.0f}ms "
                 f"{r['lat_max'] * 1e3:6.0f}ms {r['rtf']:5.2f} {r['cpu_per_window'] * 1e3:6.1f}ms "
+                f"{'/'.join(f'{v * 1e3:.0f}' for v in r['split']):>14} "
                 f"{r['cpu_share'] * 100:4.0f}% {r['rss']:7.0f} "
                 f"{bare * 1e3:5.0f}ms",
                 flush=True,
@@ -295,8 +298,9 @@ def main() -> None:
     print(
         "lat: last packet of a window published -> flow received (same process); "
         "RTF: sensor span / arrival span\n"
-        "CPU/win: CPU time of the node's threads (executor, decode, inference) per completed window; "
-        "CPU: their\nshare of one core; lost: best-effort packets the node never took; "
+        "CPU/win: CPU time of the node's threads (executor, decode, inference) per completed window, "
+        "split\nexec/work/dec ms (executor: timers, parameters; worker: predict, messages, publishing; decode: "
+        "packet takes, decode, windowing); CPU: their\nshare of one core; lost: best-effort packets the node never took; "
         "bare: predict() alone, one window"
     )
 

@@ -5,7 +5,7 @@
 /**:
   ros__parameters:
     streaming: true        # previous window's voxel and feature map reused (one encoder pass per window)
-    iterations: 2          # docs/benchmarks.md "Streaming": 1-2 iterations are within 1 % of 6 for this model
-    input_scale: 0.25      # the network sees 160x120 (the default model was trained at 128x96)
+    iterations: 1          # docs/benchmarks.md "Streaming" / "Real-time profile": 1 is within 1 % of 2 and 6 for this model
+    input_scale: 0.2       # 640x480 -> 128x96, the embedded default's training size (what `auto` picks there); 0.25: EPE 7.4 vs 5.0 px
     precision: fp32        # bf16 measured 1.8x SLOWER at this input size even on an AMX CPU (docs/benchmarks.md)
     num_threads: 1         # one torch thread: no over-subscription collapse when other processes share the cores

@@ -36,6 +36,7 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
+from rclpy.callback_groups import CallbackGroup
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -71,6 +72,27 @@ AUX_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryP
 
 #: The diagnostics WARN level reflects drops / errors / bad packets of this many recent seconds.
 RECENT_S = 10.0
+
+#: The decode thread takes event packets from the subscription itself, every this many seconds
+#: (and at once after decoding): rclpy's executor cost ~0.3 ms per 1 ms packet alone, ~0.6 ms beside
+#: the node's timers and services (51 of the node's 92 ms of CPU per window, bench/node.py), a take
+#: loop ~0.08 ms. The packets wait in the subscription's DDS queue (EVENT_QOS.depth) meanwhile.
+INTAKE_PERIOD_S = 0.002
+
+
+class _TakenByTheDecodeThread(CallbackGroup):
+    """The event subscription's group: no executor waits on it or takes from it (`can_execute` is
+    False); the node's decode thread takes its messages (`EmotiveNode._take_events`)."""
+
+    def can_execute(self, entity: Any) -> bool:
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        return None
+
 
 #: Graph poll period while the event type is unknown (s).
 DETECT_PERIOD_S = 0.02
@@ -180,6 +202,8 @@ class EmotiveNode(Node):
         self._inbox: deque[tuple[Any, float]] = deque(maxlen=EVENT_QOS.depth)  # packets waiting for decode
         self._inbox_cond = threading.Condition()
         self._decoding = False
+        self._sub_lock = threading.Lock()  # the event subscription: taken from vs created / destroyed
+        self._intake_group = _TakenByTheDecodeThread()
         self._scale_logged: tuple[int, int] | None = None
 
         self._pubs = {name: self._make_output(name) for name in OUTPUT_TOPICS}
@@ -310,8 +334,9 @@ class EmotiveNode(Node):
             self.get_logger().info(
                 f"{topic}: the publisher's type is {usable[0]}, not {self.event_type}: switching"
             )
-            self.destroy_subscription(self._event_sub)
-            self._event_sub = None
+            with self._sub_lock:
+                self.destroy_subscription(self._event_sub)
+                self._event_sub = None
             self.event_type_switches += 1
             self._restart_stream_for_new_type()
         self._try_subscribe_events(usable[0])
@@ -347,28 +372,52 @@ class EmotiveNode(Node):
                 self._warned.add(f"import:{type_name}")
                 self.get_logger().error(f"cannot import {type_name} for rclpy ({err}); was it built?")
             return
-        self._event_sub = self.create_subscription(
-            msg_cls, self._p("event_topic"), self._queue_events, EVENT_QOS
-        )
+        with self._sub_lock:
+            self._event_sub = self.create_subscription(
+                msg_cls, self._p("event_topic"), self._queue_events, EVENT_QOS,
+                callback_group=self._intake_group,
+            )
         self.event_type = type_name
         self.get_logger().info(f"subscribed to {self._event_sub.topic_name} ({type_name}, best effort)")
 
     def _queue_events(self, msg: Any) -> None:
-        """Executor callback: hand the packet to the decode thread (decoding off the executor thread, so
-        the executor keeps taking packets from DDS while a window is cut; numba decodes without the GIL)."""
+        """Hand a packet to the decode loop (`_inbox`); the oldest goes when it is full (counted)."""
         with self._inbox_cond:
             if len(self._inbox) == self._inbox.maxlen:
                 self.counters.inbox_dropped += 1  # the deque drops the oldest packet itself
             self._inbox.append((msg, time.monotonic()))
             self._inbox_cond.notify()
 
+    def _take_events(self) -> int:
+        """Take every packet waiting in the event subscription into `_inbox`; how many."""
+        n = 0
+        with self._sub_lock:
+            sub = self._event_sub
+            while sub is not None and not self._stop:
+                try:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                except Exception as err:  # noqa: BLE001 - a bad serialised message is one bad packet
+                    self._bad_packet(err)
+                    break
+                if taken is None:
+                    break
+                self._queue_events(taken[0])
+                n += 1
+        return n
+
     def _decode_loop(self) -> None:
+        """Decode thread: take packets from the subscription, decode and window them (numba decodes
+        without the GIL, so the executor keeps serving timers and parameters meanwhile)."""
         while True:
+            if not self._take_events():
+                with self._inbox_cond:
+                    if not self._inbox and not self._stop:
+                        self._inbox_cond.wait(INTAKE_PERIOD_S)
             with self._inbox_cond:
-                while not self._inbox and not self._stop:
-                    self._inbox_cond.wait(0.5)
                 if self._stop:
                     return
+                if not self._inbox:
+                    continue
                 msg, received = self._inbox.popleft()
                 self._decoding = True
             try:
@@ -500,7 +549,9 @@ class EmotiveNode(Node):
         c.latency_total_s += c.latency_last_s
 
     def idle(self) -> bool:
-        """True when no window is queued or being processed."""
+        """True when no packet waits (in the subscription or the inbox) and no window is queued or
+        being processed."""
+        self._take_events()
         with self._inbox_cond:
             if self._inbox or self._decoding:
                 return False
