@@ -114,7 +114,16 @@ def epe_and_logmid(out, flow_gt: np.ndarray, mid_gt: np.ndarray, moving: np.ndar
 
 def train(steps: int = 150, seed: int = 0, lr: float = 3e-3, log: bool = False):
     torch.manual_seed(seed)
-    torch.set_num_threads(2)
+    # one thread: two threads collapse ~15x when another process keeps a core busy (issue 14)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _train(steps, lr, log)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(steps: int, lr: float, log: bool):
     ev, flow_gt, mid_gt, moving = make_sample()
     inputs = prepare_inputs(ev[ev["t"] < 0], ev[ev["t"] >= 0], (H, W), 0, DT, SMALL)
     batch = collate([inputs])
