@@ -1,8 +1,9 @@
 """Benchmark: emotive_node end to end at 480x640, 5 M events/s in 1 ms packets, every output subscribed.
 
 Synthetic evt3 EventPackets of 1 ms are published in real time (packet k at start + k ms) over
-loopback DDS to an in-process EmotiveNode; a subscriber in the same process (its own executor
-thread) takes every output topic and records when each flow arrives. Rows, in one run:
+loopback DDS to an EmotiveNode in this process, by a harness in another process (as a camera driver
+would be) that also subscribes to every output topic (as RViz would) and records when each flow
+arrives, so that the harness's Python work does not share the node's GIL. Rows, in one run:
 - `stand-in`: the `MeanDisplacementPredictor` (the node's own cost: decode, windowing, messages);
 - `default full`: the embedded default model as the node loads it (fp32, 6 iterations, input_scale 1);
 - `realtime`: the same model with config/emotive_node_realtime.yaml;
@@ -100,57 +101,41 @@ def _rss_mib() -> float:
     return float("nan")
 
 
-def run_node(predictor, packets, params: dict) -> dict[str, float]:
-    """Publish `packets` in real time to an EmotiveNode; return the row's measurements."""
+def _harness(conn, rate: float, seconds: float) -> None:
+    """The other process: a camera driver publishing `synth_packets` in real time and a consumer
+    subscribed to every output (as a driver and RViz would be), so that their Python work does
+    not share the node's GIL. Protocol on `conn`: send "ready" once matched with the node, wait for
+    "go", publish, send the send times; wait for "stop", send {stamp_ns: arrival (time.monotonic)}."""
     import rclpy
     from event_camera_msgs.msg import EventPacket
-    from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
     from sensor_msgs.msg import Image, PointCloud2
 
-    from emotive_ros.node import EVENT_QOS, OUTPUT_QOS, EmotiveNode
+    from emotive_ros.node import EVENT_QOS, OUTPUT_QOS, OUTPUT_TOPICS
     from msg_adapters.images import header
 
-    ctx = Context()
-    rclpy.init(context=ctx)
-    overrides = [
-        Parameter("window_ms", value=WINDOW_MS),
-        Parameter("event_type", value="event_camera_msgs/msg/EventPacket"),
-        *(Parameter(k, value=v) for k, v in params.items()),
-    ]
-    node = EmotiveNode(
-        predictor=predictor, context=ctx, parameter_overrides=overrides, namespace="/event_camera"
-    )
-    helper = rclpy.create_node("bench_helper", context=ctx)
+    packets = synth_packets(rate, seconds)
+    rclpy.init()
+    helper = rclpy.create_node("bench_harness")
     pub = helper.create_publisher(EventPacket, "/event_camera/events", EVENT_QOS)
     arrivals: dict[int, float] = {}
 
     def on_flow(msg: Image) -> None:
-        arrivals[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = time.perf_counter()
+        arrivals[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = time.monotonic()
 
-    from emotive_ros.node import OUTPUT_TOPICS
-
-    helper.create_subscription(Image, "/event_camera/emotive_node/flow", on_flow, OUTPUT_QOS)
+    subs = [helper.create_subscription(Image, "/event_camera/emotive_node/flow", on_flow, OUTPUT_QOS)]
     for name in OUTPUT_TOPICS:  # every output subscribed
         if name != "flow":
             cls = PointCloud2 if name == "scene_flow" else Image
-            helper.create_subscription(cls, f"/event_camera/emotive_node/{name}", lambda m: None, OUTPUT_QOS)
-    # the node and the measuring subscriber spin on separate executors (threads), so that receiving
-    # ~11 MB of outputs per window does not delay the node's event callbacks
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    helper_executor = SingleThreadedExecutor(context=ctx)
-    helper_executor.add_node(helper)
-    spinners = [threading.Thread(target=e.spin, daemon=True) for e in (executor, helper_executor)]
-    for t in spinners:
-        t.start()
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and not (
-        pub.get_subscription_count() and all(node._pubs[n].get_subscription_count() for n in ("flow",))
-    ):
-        time.sleep(0.01)
-
+            subs.append(
+                helper.create_subscription(
+                    cls, f"/event_camera/emotive_node/{name}", lambda m: None, OUTPUT_QOS
+                )
+            )
+    executor = SingleThreadedExecutor()
+    executor.add_node(helper)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
     msgs = [
         EventPacket(
             header=header(T0_NS + k * 1_000_000, "bench"),
@@ -164,18 +149,67 @@ def run_node(predictor, packets, params: dict) -> dict[str, float]:
         )
         for k, (_, data) in enumerate(packets)
     ]
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and not (
+        pub.get_subscription_count() and subs[0].get_publisher_count()
+    ):
+        time.sleep(0.01)
+    conn.send("ready")
+    conn.recv()  # "go"
     sent = [0.0] * len(msgs)
-    spinner_tid = spinners[0].native_id
-    node_tids = [t for t in (spinner_tid, node._worker.native_id, node._decoder_thread.native_id) if t]
-    cpu0 = {t: _thread_cpu_s(t) for t in node_tids}
-    start = time.perf_counter()
+    start = time.monotonic()
     for k, msg in enumerate(msgs):
-        delay = start + k * 1e-3 - time.perf_counter()
+        delay = start + k * 1e-3 - time.monotonic()
         if delay > 0:
             time.sleep(delay)
         pub.publish(msg)
-        sent[k] = time.perf_counter()
-    publish_wall = time.perf_counter() - start
+        sent[k] = time.monotonic()
+    conn.send(sent)
+    conn.recv()  # "stop"
+    conn.send(dict(arrivals))
+    executor.shutdown()
+    helper.destroy_node()
+    rclpy.shutdown()
+
+
+def run_node(predictor, rate: float, seconds: float, params: dict) -> dict[str, float]:
+    """Run an EmotiveNode here against `_harness` in another process; return the row's measurements."""
+    import multiprocessing as mp
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from emotive_ros.node import EmotiveNode
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    overrides = [
+        Parameter("window_ms", value=WINDOW_MS),
+        Parameter("event_type", value="event_camera_msgs/msg/EventPacket"),
+        *(Parameter(k, value=v) for k, v in params.items()),
+    ]
+    node = EmotiveNode(
+        predictor=predictor, context=ctx, parameter_overrides=overrides, namespace="/event_camera"
+    )
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    conn, child_conn = mp.Pipe()
+    harness = mp.get_context("spawn").Process(target=_harness, args=(child_conn, rate, seconds), daemon=True)
+    harness.start()
+    if not conn.poll(120):
+        raise RuntimeError("bench harness did not match the node within 120 s")
+    conn.recv()  # "ready"
+    node_tids = [t for t in (spinner.native_id, node._worker.native_id, node._decoder_thread.native_id) if t]
+    cpu0 = {t: _thread_cpu_s(t) for t in node_tids}
+    start = time.monotonic()
+    conn.send("go")
+    sent = conn.recv()
+    n_packets = len(sent)
+    publish_wall = sent[-1] - start
     # drain: until the node has taken every packet (or none arrived for 1 s) and the worker is idle
     deadline = time.monotonic() + 60
     last, last_change = -1, time.monotonic()
@@ -183,13 +217,17 @@ def run_node(predictor, packets, params: dict) -> dict[str, float]:
         got = node.pipeline.decoder.stats.packets
         if got != last:
             last, last_change = got, time.monotonic()
-        if (got >= len(msgs) or time.monotonic() - last_change > 1.0) and node.idle():
+        if (got >= n_packets or time.monotonic() - last_change > 1.0) and node.idle():
             break
         time.sleep(0.02)
+    time.sleep(0.2)  # the last outputs in flight
     received_packets = node.pipeline.decoder.stats.packets
     per_thread = [_thread_cpu_s(t) - cpu0[t] for t in node_tids]  # executor, worker, decode
     cpu = sum(per_thread)
-    total_wall = time.perf_counter() - start
+    total_wall = time.monotonic() - start
+    conn.send("stop")
+    arrivals: dict[int, float] = conn.recv()
+    harness.join(timeout=30)
     lat = []
     for stamp, t_arr in arrivals.items():
         t_end_us = T_FIRST_US + (stamp - T0_NS) // 1000
@@ -200,26 +238,23 @@ def run_node(predictor, packets, params: dict) -> dict[str, float]:
     stamps = sorted(arrivals)
     span_arrival = arrivals[stamps[-1]] - arrivals[stamps[0]] if len(stamps) > 1 else 0.0
     row = dict(
-        input_rtf=len(msgs) * 1e-3 / publish_wall,
+        input_rtf=n_packets * 1e-3 / publish_wall,
         completed=c.queued,
         published=c.published,
         dropped=c.dropped,
         lat_med=statistics.median(lat) if lat else float("nan"),
         lat_max=max(lat) if lat else float("nan"),
         rtf=((stamps[-1] - stamps[0]) * 1e-9 / span_arrival) if span_arrival > 0 else float("nan"),
-        lost_packets=len(msgs) - received_packets,
+        lost_packets=n_packets - received_packets,
         cpu_per_window=cpu / max(c.queued, 1),
         split=[v / max(c.queued, 1) for v in per_thread],
         cpu_share=cpu / total_wall,
         rss=_rss_mib(),
     )
     executor.shutdown()
-    helper_executor.shutdown()
     node.destroy_node()
-    helper.destroy_node()
     rclpy.shutdown(context=ctx)
-    for t in spinners:
-        t.join(timeout=5)
+    spinner.join(timeout=5)
     return row
 
 
@@ -251,7 +286,7 @@ def main() -> None:
         "realtime": ("realtime", None, rt),
     }
     packets = synth_packets(args.rate, args.seconds)
-    run_node(MeanDisplacementPredictor(), packets[:300], {})  # warm-up: numba, imports, DDS discovery
+    run_node(MeanDisplacementPredictor(), args.rate, 0.3, {})  # warm-up: numba, imports, DDS discovery
     print(
         f"emotive_node benchmark: {W}x{H}, {WINDOW_MS} ms windows, 1 ms evt3 packets, "
         f"{args.rate / 1e6:g} M ev/s, {args.seconds:g} s per row, every output subscribed; "
@@ -259,7 +294,8 @@ def main() -> None:
     )
     head = (
         f"{'row':14} {'busy':>4} {'windows':>7} {'publ':>4} {'drop':>4} {'lost':>4} {'lat med':>8} "
-        f"{'lat max':>8} {'RTF':>5} {'CPU/win':>8} {'exec/work/dec':>14} {'CPU':>5} {'RSS MiB':>7} {'bare':>7}"
+        f"{'lat max':>8} {'RTF':>5} {'CPU/win':>8} {'exec/work/dec':>14} {'CPU':>5} {'RSS MiB':>7} "
+        f"{'bare':>7}"
     )
     print(head)
     print("-" * len(head))
@@ -280,7 +316,7 @@ def main() -> None:
         for busy in (False, True) if not args.no_busy else (False,):
             hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
             try:
-                r = run_node(make() if make is not None else None, packets, params)
+                r = run_node(make() if make is not None else None, args.rate, args.seconds, params)
             finally:
                 if hog is not None:
                     hog.kill()
@@ -298,9 +334,9 @@ def main() -> None:
     print(
         "lat: last packet of a window published -> flow received (same process); "
         "RTF: sensor span / arrival span\n"
-        "CPU/win: CPU time of the node's threads (executor, decode, inference) per completed window, "
-        "split\nexec/work/dec ms (executor: timers, parameters; worker: predict, messages, publishing; decode: "
-        "packet takes, decode, windowing); CPU: their\nshare of one core; lost: best-effort packets the node never took; "
+        "CPU/win: CPU time of the node's threads per completed window, split exec/work/dec ms\n"
+        "(executor: timers, parameters; worker: predict, messages, publishing; decode: packet takes,\n"
+        "decode, windowing); CPU: their share of one core; lost: best-effort packets the node never took;\n"
         "bare: predict() alone, one window"
     )
 

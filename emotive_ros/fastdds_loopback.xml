@@ -12,6 +12,11 @@
         <!-- initial peers without a port reach participant ids 0..N-1 on 127.0.0.1; the default 4
              leaves two participants with ids >= 4 (a test process, a node, a player...) blind -->
         <maxInitialPeersRange>64</maxInitialPeersRange>
+        <!-- 4 MB socket buffers (Linux caps them at net.core.rmem_max / wmem_max): a node's 1 ms event
+             packets from another process arrive as bursts of datagrams; the 208 kB default dropped
+             hundreds per second while the receiving process was busy (bench/node.py) -->
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
         <interfaceWhiteList>
           <address>127.0.0.1</address>
         </interfaceWhiteList>
