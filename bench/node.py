@@ -101,7 +101,7 @@ def _rss_mib() -> float:
     return float("nan")
 
 
-def _harness(conn, rate: float, seconds: float) -> None:
+def _harness(conn, rate: float, seconds: float, skip: tuple[str, ...]) -> None:
     """The other process: a camera driver publishing `synth_packets` in real time and a consumer
     subscribed to every output (as a driver and RViz would be), so that their Python work does
     not share the node's GIL. Protocol on `conn`: send "ready" once matched with the node, wait for
@@ -124,8 +124,8 @@ def _harness(conn, rate: float, seconds: float) -> None:
         arrivals[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = time.monotonic()
 
     subs = [helper.create_subscription(Image, "/event_camera/emotive_node/flow", on_flow, OUTPUT_QOS)]
-    for name in OUTPUT_TOPICS:  # every output subscribed
-        if name != "flow":
+    for name in OUTPUT_TOPICS:  # every output subscribed but `skip`
+        if name != "flow" and name not in skip:
             cls = PointCloud2 if name == "scene_flow" else Image
             subs.append(
                 helper.create_subscription(
@@ -172,7 +172,9 @@ def _harness(conn, rate: float, seconds: float) -> None:
     rclpy.shutdown()
 
 
-def run_node(predictor, rate: float, seconds: float, params: dict) -> dict[str, float]:
+def run_node(
+    predictor, rate: float, seconds: float, params: dict, skip: tuple[str, ...] = ()
+) -> dict[str, float]:
     """Run an EmotiveNode here against `_harness` in another process; return the row's measurements."""
     import multiprocessing as mp
 
@@ -198,7 +200,9 @@ def run_node(predictor, rate: float, seconds: float, params: dict) -> dict[str, 
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     conn, child_conn = mp.Pipe()
-    harness = mp.get_context("spawn").Process(target=_harness, args=(child_conn, rate, seconds), daemon=True)
+    harness = mp.get_context("spawn").Process(
+        target=_harness, args=(child_conn, rate, seconds, skip), daemon=True
+    )
     harness.start()
     if not conn.poll(120):
         raise RuntimeError("bench harness did not match the node within 120 s")
@@ -274,6 +278,13 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=5e6, help="events per second")
     ap.add_argument("--rows", nargs="+", default=["stand-in", "default", "realtime"])
     ap.add_argument("--no-busy", action="store_true", help="skip the rows with a competing busy process")
+    ap.add_argument(
+        "--skip",
+        nargs="*",
+        default=[],
+        metavar="OUTPUT",
+        help="outputs nobody subscribes to (e.g. trajectory: 32 MB per 640x480 window)",
+    )
     args = ap.parse_args()
     torch.set_num_threads(2)  # the default model rows: the node's own default (num_threads 0 = per core)
 
@@ -289,7 +300,8 @@ def main() -> None:
     run_node(MeanDisplacementPredictor(), args.rate, 0.3, {})  # warm-up: numba, imports, DDS discovery
     print(
         f"emotive_node benchmark: {W}x{H}, {WINDOW_MS} ms windows, 1 ms evt3 packets, "
-        f"{args.rate / 1e6:g} M ev/s, {args.seconds:g} s per row, every output subscribed; "
+        f"{args.rate / 1e6:g} M ev/s, {args.seconds:g} s per row, every output subscribed"
+        f"{' but ' + ', '.join(args.skip) if args.skip else ''}; "
         f"realtime = {REALTIME.name} {rt}"
     )
     head = (
@@ -316,7 +328,9 @@ def main() -> None:
         for busy in (False, True) if not args.no_busy else (False,):
             hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
             try:
-                r = run_node(make() if make is not None else None, args.rate, args.seconds, params)
+                r = run_node(
+                    make() if make is not None else None, args.rate, args.seconds, params, tuple(args.skip)
+                )
             finally:
                 if hog is not None:
                     hog.kill()
