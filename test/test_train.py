@@ -349,3 +349,24 @@ def test_resumable_sampler_skips_and_shards():
     assert set(r0).isdisjoint(set(r1)) and sorted([*r0, *r1]) == data
     with pytest.raises(LoaderError, match="start 6"):
         r0.set_epoch(0, start=6)
+
+
+def test_init_fine_tunes_a_checkpoint(samples, tmp_path):
+    """--init: the checkpoint's model config and weights replace the config's model and the random
+    start (a 0-step run returns exactly them); a missing checkpoint is a TrainError."""
+    train(_cfg(steps=2), tmp_path / "a", train_set=samples, val_set=samples[:2], progress=False)
+    ref = torch.load(tmp_path / "a" / "model.pt", weights_only=True)
+    other = apply_overrides(_cfg(steps=4), ["model.hidden_dim=24", "run.seed=9"])
+    res = train(other, tmp_path / "b", train_set=samples, val_set=samples[:2], progress=False,
+                init=tmp_path / "a" / "model.pt", stop_at=0)
+    assert res.net is not None and res.net.cfg.hidden_dim == TINY["hidden_dim"]
+    got = res.net.state_dict()
+    assert got.keys() == ref["state_dict"].keys()
+    for k, v in ref["state_dict"].items():
+        assert torch.equal(got[k], v), k
+    fine = train(other, tmp_path / "c", train_set=samples, val_set=samples[:2], progress=False,
+                 init=tmp_path / "a" / "model.pt")
+    assert fine.step == 4 and fine.net is not None
+    assert any(not torch.equal(fine.net.state_dict()[k], v) for k, v in ref["state_dict"].items())
+    with pytest.raises(TrainError, match="--init"):
+        train(other, tmp_path / "d", train_set=samples, progress=False, init=tmp_path / "missing.pt")

@@ -24,6 +24,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="dataset root in the CarlaEvent3D layout (overrides data.root)")
     p.add_argument("--out", default="out/train", help="output folder (checkpoints, logs, curves)")
     p.add_argument("--resume", action="store_true", help=f"continue from OUT/{CHECKPOINT}")
+    p.add_argument("--init", default=None, metavar="CKPT",
+                   help="fine-tune this model checkpoint (its model config and weights; a fresh optimiser; "
+                        "resume with the same --init)")
     p.add_argument("--max-minutes", type=float, default=None,
                    help="wall-clock budget of this call; stop cleanly and save")
     p.add_argument("--steps", type=int, default=None, help="total optimiser steps (OneCycle length)")
@@ -53,7 +56,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = dataclasses.replace(cfg, run=run)
         res = train(cfg, args.out, data_root=args.data, resume=args.resume, max_minutes=args.max_minutes,
                     steps=args.steps, stop_at=args.stop_at, device=args.device, progress=not args.no_progress,
-                    unlabelled=args.unlabelled, unlabelled_weight=args.unlabelled_weight)
+                    unlabelled=args.unlabelled, unlabelled_weight=args.unlabelled_weight, init=args.init)
     except EmotiveError as exc:
         print(f"emotive-train: error: {exc}", file=sys.stderr)
         return 2

@@ -65,7 +65,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
           data_root: str | os.PathLike[str] | None = None, resume: bool = False,
           max_minutes: float | None = None, steps: int | None = None, stop_at: int | None = None,
           device: str | None = None, progress: bool = True, unlabelled: Sequence[str] | None = None,
-          unlabelled_weight: float = 1.0) -> TrainResult:
+          unlabelled_weight: float = 1.0, init: str | os.PathLike[str] | None = None) -> TrainResult:
     """Train `cfg` into `out_dir`. Data: `train_set` / `val_set` (indexable datasets of `Sample`) or
     `data_root` (CarlaEvent3D layout, splits `cfg.data.train_split` / `val_split`).
 
@@ -73,11 +73,23 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
     (checkpoint saved) so that a `resume=True` call continues exactly; `max_minutes` is a wall-clock
     budget for this call (stop cleanly, save). `unlabelled`: recordings whose self-supervised
     contrast-maximisation loss (one random 100 ms window per step, emotive_core/unsupervised) is added
-    with `unlabelled_weight`. Returns a `TrainResult`.
+    with `unlabelled_weight`. `init`: a model checkpoint to fine-tune (its model config and weights replace
+    `cfg.model` and the random initialisation; the optimiser starts afresh; resume such a run with the
+    same `init`). Returns a `TrainResult`.
     """
     t_begin = time.monotonic()
     if steps is not None:
         cfg = dataclasses.replace(cfg, optim=dataclasses.replace(cfg.optim, steps=int(steps)))
+    init_weights: dict[str, torch.Tensor] | None = None
+    if init is not None:
+        from emotive_core.model.inference import CheckpointError, load_checkpoint
+
+        try:
+            init_net, _ = load_checkpoint(init)
+        except CheckpointError as exc:
+            raise TrainError(f"--init: {exc}") from exc
+        cfg = dataclasses.replace(cfg, model=init_net.cfg)
+        init_weights = init_net.state_dict()
     if cfg.run.threads:
         torch.set_num_threads(int(cfg.run.threads))
     env = init_distributed(device)
@@ -136,6 +148,8 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
     model: nn.Module = EmotiveNet(cfg.model).to(env.device)
     opt, sched = build_optimizer(model, cfg.optim)
     step, elapsed_before = 0, 0.0
+    if state is None and init_weights is not None:
+        model.load_state_dict(init_weights)
     if state is not None:
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
