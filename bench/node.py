@@ -346,7 +346,7 @@ def main() -> None:
             )
         torch.set_num_threads(2)
     print(
-        "lat: last packet of a window published -> flow received (same process); "
+        "lat: last packet of a window published -> flow received (harness process, monotonic clock); "
         "RTF: sensor span / arrival span\n"
         "CPU/win: CPU time of the node's threads per completed window, split exec/work/dec ms\n"
         "(executor: timers, parameters; worker: predict, messages, publishing; decode: packet takes,\n"

@@ -97,8 +97,22 @@ class _Compiled:
         self.colour_index: Callable = jit(_colour_index_py)
 
 
-#: The compiled kernels (compiled lazily, per signature, on their first call).
-KERNELS: LazyKernels[_Compiled] = LazyKernels("the output kernels", _Compiled)
+def _build() -> _Compiled:
+    """Compile (or load) the one signature of each kernel the builders below use, so that a numba
+    failure shows here (numpy path) and not on the node's first window."""
+    k = _Compiled()
+    f32 = np.zeros((2, 1, 1), np.float32)
+    m32 = np.ones((1, 1), np.float32)
+    k.scene_flow(f32, m32, np.eye(3), np.zeros((0, 0), np.float32), np.empty((1, 1, 6), np.float32))
+    k.max_radius(f32)
+    lut = np.zeros(4, np.uint32)
+    k.flow_wheel(f32, 1.0, lut, 2, np.empty((1, 1, 3), np.uint8))
+    k.colour_index(m32, 0.5, lut, np.empty((1, 1, 3), np.uint8))
+    return k
+
+
+#: The compiled kernels (built on first use; `KERNELS.compile_s`).
+KERNELS: LazyKernels[_Compiled] = LazyKernels("the output kernels", _build)
 
 
 def available() -> bool:

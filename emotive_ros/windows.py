@@ -144,7 +144,7 @@ class _Grid:
     origin_us: int
     next_index: int
     last_t_us: int
-    buffer: _Buffer = field(default_factory=lambda: _Buffer())
+    buffer: _Buffer = field(default_factory=_Buffer)
 
 
 class EventWindower:
