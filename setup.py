@@ -9,7 +9,7 @@ PACKAGE = "emotive_ros"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=find_packages(include=["emotive_core*", "msg_adapters*", "emotive_ros*"]),
+    packages=find_packages(include=["emotive_core*", "msg_adapters*", "emotive_stream*", "emotive_ros*"]),
     package_data={
         "emotive_core": ["configs/*.yaml", "weights/*.pt", "weights/*.md", "weights/*.sha256"],
         "msg_adapters": ["msg_defs/*/msg/*.msg"],
