@@ -288,7 +288,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(2)  # the default model rows: the node's own default (num_threads 0 = per core)
 
-    from emotive_ros.pipeline import MeanDisplacementPredictor, load_predictor
+    from emotive_stream.pipeline import MeanDisplacementPredictor, load_predictor
 
     rt = realtime_params()
     rows = {

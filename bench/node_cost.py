@@ -32,7 +32,7 @@ def main() -> None:
     args = ap.parse_args()
     from event_camera_msgs.msg import EventPacket
 
-    from emotive_ros.pipeline import MeanDisplacementPredictor, Pipeline, PipelineConfig
+    from emotive_stream.pipeline import MeanDisplacementPredictor, Pipeline, PipelineConfig
     from msg_adapters import images, pointcloud
     from msg_adapters.images import header
 

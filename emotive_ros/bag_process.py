@@ -1,7 +1,7 @@
 """`emotive-bag process IN OUT`: run EMoTive over a bag offline and write the node's outputs.
 
 Reads ROS 1 bags and rosbag2 (sqlite3 / mcap) with any supported event message type. The
-messages go, in bag order, through the same `emotive_ros.pipeline.Pipeline` as the live node
+messages go, in bag order, through the same `emotive_stream.pipeline.Pipeline` as the live node
 (event packets -> `feed`, CameraInfo -> `set_intrinsics`, depth -> `set_depth`), and every
 window is processed (offline nothing is dropped for being late), so the outputs equal the live
 node's when it keeps up. Outputs go to the live node's topics, `<ns>/<node_name>/flow` 32FC2,
@@ -425,7 +425,7 @@ def process_bag(
     """
     from tqdm import tqdm
 
-    from emotive_ros.pipeline import Pipeline, PipelineConfig, load_predictor
+    from emotive_stream.pipeline import Pipeline, PipelineConfig, load_predictor
     from msg_adapters import images, pointcloud
     from msg_adapters.bags import (
         BagError,
@@ -690,7 +690,7 @@ def add_process(sub: argparse._SubParsersAction) -> None:
 
 def run_process(args: argparse.Namespace) -> int:
     from emotive_core.recordings import parse_sensor_size
-    from emotive_ros.pipeline import PipelineConfig
+    from emotive_stream.pipeline import PipelineConfig
 
     if args.threads < 0:
         raise ProcessError(f"--threads must be >= 0, got {args.threads}")

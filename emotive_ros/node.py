@@ -46,7 +46,7 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from emotive_core.errors import EmotiveError
 from emotive_ros import node_params
-from emotive_ros.pipeline import (
+from emotive_stream.pipeline import (
     Job,
     LoadedModel,
     Pipeline,

@@ -14,7 +14,7 @@ from emotive_core.data.h5events import EventsH5
 from emotive_ros.bag_convert import convert_carla
 from emotive_ros.bag_process import ProcessError, ProcessOptions, process_bag, report_paths
 from emotive_ros.bag_tool import main as bag_main
-from emotive_ros.pipeline import Pipeline, PipelineConfig, load_predictor
+from emotive_stream.pipeline import Pipeline, PipelineConfig, load_predictor
 from msg_adapters import images, pointcloud
 from msg_adapters.bags import iter_messages, open_bag
 from msg_adapters.events import PacketDecoder, stamp_to_ns
@@ -147,7 +147,7 @@ def test_process_equals_the_pipeline_and_is_deterministic(carla: tuple[Path, Pat
 
 def _expected_windows(events: np.ndarray, dt: int = DT) -> list[tuple[int, int]]:
     """Windows [t_f + k dt, t_f + (k + 1) dt), k >= 1, that hold events and are closed by a later
-    event (a slow reference loop, independent of emotive_ros.windows)."""
+    event (a slow reference loop, independent of emotive_stream.windows)."""
     t = np.sort(events["t"])
     t_f, t_l = int(t[0]), int(t[-1])
     out = []
@@ -219,7 +219,7 @@ class _MeanPredictor:
         iters: int | None = None,
         input_scale: float = 1.0,
     ) -> _Motion:
-        from emotive_ros.pipeline import MeanDisplacementPredictor
+        from emotive_stream.pipeline import MeanDisplacementPredictor
 
         return MeanDisplacementPredictor().predict(events_prev, events_curr, sensor_size)
 

@@ -8,8 +8,8 @@ import torch
 
 from emotive_core.model.inference import Motion3D
 from emotive_core.nurbs import uniform_knots_and_weights
-from emotive_ros.pipeline import Job, WindowOutput
-from emotive_ros.windows import Window
+from emotive_stream.pipeline import Job, WindowOutput
+from emotive_stream.windows import Window
 from msg_adapters.trajectory import image_to_trajectory, trajectory_msg
 
 H, W, N, P = 6, 7, 5, 3

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from emotive_core.model.weights import auto_input_scale, default_checkpoint, training_input_size
-from emotive_ros.pipeline import (
+from emotive_stream.pipeline import (
     MeanDisplacementPredictor,
     Pipeline,
     PipelineConfig,

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from emotive_core.events import EVENT_DTYPE
-from emotive_ros.pipeline import MeanDisplacementPredictor
+from emotive_stream.pipeline import MeanDisplacementPredictor
 
 H, W = 64, 80
 WINDOW_MS = 10

@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 from test_node import NAMESPACE, H, Source
 
-from emotive_ros.pipeline import MeanDisplacementPredictor
+from emotive_stream.pipeline import MeanDisplacementPredictor
 
 PACKET = "event_camera_msgs/msg/EventPacket"
 DVS = "dvs_msgs/msg/EventArray"

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from emotive_core.events import EVENT_DTYPE
-from emotive_ros.pipeline import (
+from emotive_stream.pipeline import (
     SCENE_FLOW_DTYPE,
     MeanDisplacementPredictor,
     Pipeline,

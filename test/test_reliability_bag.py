@@ -19,7 +19,7 @@ import pytest
 from emotive_core.events import EVENT_DTYPE
 from emotive_ros.bag_process import ProcessError, process_bag
 from emotive_ros.bag_tool import main as bag_main
-from emotive_ros.pipeline import MeanDisplacementPredictor
+from emotive_stream.pipeline import MeanDisplacementPredictor
 from msg_adapters.bags import BagError, iter_messages, list_topics, open_bag, write_mcap
 from msg_adapters.images import header
 from msg_adapters.mono import encode_mono
@@ -60,7 +60,7 @@ def mono_bag(path: Path, n_packets: int = 40, *, bad_payload: int = 0, events_pe
 
 
 def _process(inp: Path, out: Path, **kw: object) -> object:
-    from emotive_ros.pipeline import PipelineConfig
+    from emotive_stream.pipeline import PipelineConfig
 
     cfg = PipelineConfig(window_us=5000)
     return process_bag(

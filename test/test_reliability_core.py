@@ -14,7 +14,7 @@ import torch
 from emotive_core.events import EVENT_DTYPE
 from emotive_core.model.inference import CheckpointError, load_checkpoint, save_checkpoint
 from emotive_core.model.weights import DEFAULT_WEIGHTS, default_checkpoint
-from emotive_ros.pipeline import MeanDisplacementPredictor, Pipeline, PipelineConfig
+from emotive_stream.pipeline import MeanDisplacementPredictor, Pipeline, PipelineConfig
 from msg_adapters.mono import encode_mono
 
 REPO = Path(__file__).resolve().parents[1]
@@ -41,7 +41,7 @@ def mono_msg(k: int, height: int, width: int, x: int = 5) -> SimpleNamespace:
 
 # -------------------------------------------------------------- 6. declared sensor size
 def test_declared_sensor_size_8000x8000_is_refused_in_the_pipeline() -> None:
-    from emotive_ros.pipeline import SensorSizeLimitError
+    from emotive_stream.pipeline import SensorSizeLimitError
 
     pipe = Pipeline(MeanDisplacementPredictor(), PipelineConfig(window_us=1000))
     with pytest.raises(SensorSizeLimitError, match="8000x8000"):

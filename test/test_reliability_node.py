@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from emotive_core.events import EVENT_DTYPE
-from emotive_ros.pipeline import MeanDisplacementPredictor
+from emotive_stream.pipeline import MeanDisplacementPredictor
 
 pytestmark = pytest.mark.ros
 

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from emotive_core.events import EVENT_DTYPE
-from emotive_ros.windows import EventWindower, WindowConfigError, WindowInputError
+from emotive_stream.windows import EventWindower, WindowConfigError, WindowInputError
 
 
 def ev(times: list[int] | np.ndarray, x: int = 1) -> np.ndarray:

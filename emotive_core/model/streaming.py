@@ -102,7 +102,7 @@ def warm_start(state: CoarseState, s: float, degree: int) -> Tensor:
 class StreamingEmotive:
     """`Emotive.predict` for consecutive (or overlapping) windows, with feature reuse and warm start.
 
-    Same call as `Emotive.predict` (it fits `emotive_ros.pipeline.Predictor`); one instance per
+    Same call as `Emotive.predict` (it fits `emotive_stream.pipeline.Predictor`); one instance per
     event stream, called in stream order from one thread.
     """
 

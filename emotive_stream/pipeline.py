@@ -26,7 +26,7 @@ import numpy as np
 
 from emotive_core.errors import EmotiveError
 from emotive_core.events import check_sensor_size
-from emotive_ros.windows import EventWindower, Window
+from emotive_stream.windows import EventWindower, Window
 from msg_adapters.pointcloud import SCENE_FLOW_DTYPE, make_scene_flow_points
 
 __all__ = [
