@@ -261,6 +261,7 @@ def test_train_mixes_the_unlabelled_loss_into_the_supervised_one(tmp_path) -> No
     rows = list(csv.DictReader(open(tmp_path / "run" / "train_log.csv")))
     focus = [float(r["loss_cmax_focus"]) for r in rows]
     assert len(focus) == 2 and all(0.0 < f < 2.0 for f in focus)
+    assert all(float(r["loss_grad_supervised"]) > 0 and float(r["loss_grad_cmax"]) > 0 for r in rows)
 
 
 REAL = __import__("pathlib").Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real"
@@ -349,3 +350,17 @@ def test_the_bend_prior_is_zero_on_a_straight_path_and_grows_with_the_bend() -> 
     bent[:, 1:-1] = bent[:, -1:]  # jump to the end point at once: T(tau) is about T(1) for tau > 0
     out.control_points = bent
     assert straight < 1e-2 and float(trajectory_bend(out)) > 0.3 * float(V.norm())
+
+
+def test_balanced_grads_give_the_second_loss_its_share_of_the_supervised_norm() -> None:
+    """g = g_sup + share |g_sup| / |g_2| g_2, by hand: g_sup = (3, 4) (norm 5), g_2 = (0, 0.01)."""
+    from emotive_core.train.step import add_balanced_grads
+
+    a, b = torch.zeros(1, requires_grad=True), torch.zeros(1, requires_grad=True)
+    a.grad, b.grad = torch.tensor([0.0]), torch.tensor([0.01])
+    n_sup, n_2 = add_balanced_grads([a, b], [torch.tensor([3.0]), torch.tensor([4.0])], share=2.0)
+    assert (n_sup, round(n_2, 6)) == (5.0, 0.01)
+    assert torch.allclose(a.grad, torch.tensor([3.0])) and torch.allclose(b.grad, torch.tensor([14.0]))
+    c = torch.zeros(1, requires_grad=True)  # no gradient of the second loss: the supervised one alone
+    add_balanced_grads([c], [torch.tensor([1.5])], share=1.0)
+    assert torch.equal(c.grad, torch.tensor([1.5]))

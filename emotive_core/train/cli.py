@@ -38,8 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a config value (YAML), e.g. --set model.variant=uniform (repeatable)")
     p.add_argument("--unlabelled", nargs="+", default=None, metavar="REC",
                    help="recordings without labels: add their self-supervised contrast-maximisation loss")
-    p.add_argument("--unlabelled-weight", type=float, default=1.0,
-                   help="weight of that loss beside the supervised one (default 1)")
+    p.add_argument("--unlabelled-share", type=float, default=1.0,
+                   help="that loss's gradient, rescaled to SHARE x the supervised gradient's norm each step, "
+                        "is added to it (gradient balancing; default 1)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     return p
 
@@ -56,7 +57,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = dataclasses.replace(cfg, run=run)
         res = train(cfg, args.out, data_root=args.data, resume=args.resume, max_minutes=args.max_minutes,
                     steps=args.steps, stop_at=args.stop_at, device=args.device, progress=not args.no_progress,
-                    unlabelled=args.unlabelled, unlabelled_weight=args.unlabelled_weight, init=args.init)
+                    unlabelled=args.unlabelled, unlabelled_share=args.unlabelled_share, init=args.init)
     except EmotiveError as exc:
         print(f"emotive-train: error: {exc}", file=sys.stderr)
         return 2

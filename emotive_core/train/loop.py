@@ -37,7 +37,7 @@ from emotive_core.train.config import TrainConfig, TrainError
 from emotive_core.train.distributed import any_rank, init_distributed, unwrap
 from emotive_core.train.interrupt import catch_sigint
 from emotive_core.train.logs import read_log, write_logs
-from emotive_core.train.step import build_optimizer, compute_loss, split_batch
+from emotive_core.train.step import add_balanced_grads, build_optimizer, compute_loss, split_batch
 from emotive_core.train.validation import val_subset, validate
 
 
@@ -65,19 +65,23 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
           data_root: str | os.PathLike[str] | None = None, resume: bool = False,
           max_minutes: float | None = None, steps: int | None = None, stop_at: int | None = None,
           device: str | None = None, progress: bool = True, unlabelled: Sequence[str] | None = None,
-          unlabelled_weight: float = 1.0, init: str | os.PathLike[str] | None = None) -> TrainResult:
+          unlabelled_share: float = 1.0, init: str | os.PathLike[str] | None = None) -> TrainResult:
     """Train `cfg` into `out_dir`. Data: `train_set` / `val_set` (indexable datasets of `Sample`) or
     `data_root` (CarlaEvent3D layout, splits `cfg.data.train_split` / `val_split`).
 
     `steps` overrides `cfg.optim.steps` (the OneCycle length); `stop_at` stops at that global step
     (checkpoint saved) so that a `resume=True` call continues exactly; `max_minutes` is a wall-clock
     budget for this call (stop cleanly, save). `unlabelled`: recordings whose self-supervised
-    contrast-maximisation loss (one random 100 ms window per step, emotive_core/unsupervised) is added
-    with `unlabelled_weight`. `init`: a model checkpoint to fine-tune (its model config and weights replace
+    contrast-maximisation loss (one random 100 ms window per step, emotive_core/unsupervised) is mixed in
+    by gradient balancing: its gradient, rescaled to `unlabelled_share` times the supervised gradient's
+    norm, is added to the supervised one (`step.add_balanced_grads`). `init`: a model checkpoint to
+    fine-tune (its model config and weights replace
     `cfg.model` and the random initialisation; the optimiser starts afresh; resume such a run with the
     same `init`). Returns a `TrainResult`.
     """
     t_begin = time.monotonic()
+    if not (math.isfinite(unlabelled_share) and unlabelled_share >= 0.0):
+        raise TrainError(f"--unlabelled-share {unlabelled_share}: expected a finite number >= 0")
     if steps is not None:
         cfg = dataclasses.replace(cfg, optim=dataclasses.replace(cfg.optim, steps=int(steps)))
     init_weights: dict[str, torch.Tensor] | None = None
@@ -223,15 +227,22 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
                     train_size = (int(targets["flow"].shape[-2]), int(targets["flow"].shape[-1]))
                 outputs = model(inputs, iters=cfg.run.iters)
                 loss, parts = compute_loss(outputs, targets, cfg.loss)
-                if unl is not None:
-                    u_batch, u_events = unl.sample(unwrap(model).cfg, env.device)
-                    u_loss, u_parts = self_supervised_loss(model, u_batch, u_events)
-                    loss = loss + float(unlabelled_weight) * u_loss
-                    parts = {**parts, **u_parts}
                 if not torch.isfinite(loss):
                     raise TrainError(f"step {step + 1}: the loss is {float(loss)}; parts {parts}")
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
+                if unl is not None:  # forward + backward after the supervised one's (DDP: one each)
+                    params = [p for p in model.parameters() if p.requires_grad]
+                    sup_grads = [p.grad for p in params]
+                    for p in params:
+                        p.grad = None
+                    u_batch, u_events = unl.sample(unwrap(model).cfg, env.device)
+                    u_loss, u_parts = self_supervised_loss(model, u_batch, u_events)
+                    if not torch.isfinite(u_loss):
+                        raise TrainError(f"step {step + 1}: the self-supervised loss is {float(u_loss)}")
+                    u_loss.backward()
+                    n_sup, n_unl = add_balanced_grads(params, sup_grads, unlabelled_share)
+                    parts = {**parts, **u_parts, "grad_supervised": n_sup, "grad_cmax": n_unl}
                 gnorm = math.nan
                 if cfg.optim.clip_grad_norm > 0:
                     gnorm = float(torch.nn.utils.clip_grad_norm_(model.parameters(),

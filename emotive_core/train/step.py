@@ -3,6 +3,7 @@ and the loss (`model.losses.emotive_loss` with the `loss` section)."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -52,3 +53,29 @@ def compute_loss(outputs: Sequence[Any], targets: Mapping[str, Tensor], loss_cfg
     total, parts = emotive_loss(outputs, targets["flow"], targets["flow_valid"], targets["mid"],
                                 targets["mid_valid"], flow_taus, **loss_cfg.keywords())
     return total, {k: float(v.detach()) if isinstance(v, Tensor) else float(v) for k, v in parts.items()}
+
+
+def grad_norm(params: Sequence[Tensor]) -> float:
+    """L2 norm of the `.grad` of `params` (missing gradients count as zero)."""
+    sq = [p.grad.detach().float().pow(2).sum() for p in params if p.grad is not None]
+    return float(torch.stack(sq).sum().sqrt()) if sq else 0.0
+
+
+def add_balanced_grads(params: Sequence[Tensor], supervised: Sequence[Tensor | None], share: float
+                       ) -> tuple[float, float]:
+    """Gradient balancing of a second loss whose gradient is in `p.grad` against the `supervised`
+    gradients (one per parameter): `p.grad = g_sup + share * |g_sup| / |g_2| * g_2`, so the second loss
+    moves the weights with `share` times the supervised gradient's norm whatever its own scale (the
+    CMax focus term's gradient is ~300x smaller than the supervised loss's at the embedded default,
+    docs/design-choices.md). Returns `(|g_sup|, |g_2|)`."""
+    n_sup = math.sqrt(sum(float(g.detach().float().pow(2).sum()) for g in supervised if g is not None))
+    n_2 = grad_norm(params)
+    scale = float(share) * n_sup / n_2 if n_2 > 0 else 0.0
+    for p, g in zip(params, supervised, strict=True):
+        if p.grad is None:
+            p.grad = None if g is None else g.clone()
+        else:
+            p.grad.mul_(scale)
+            if g is not None:
+                p.grad.add_(g)
+    return n_sup, n_2
