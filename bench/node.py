@@ -288,7 +288,8 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(2)  # the default model rows: the node's own default (num_threads 0 = per core)
 
-    from emotive_stream.pipeline import MeanDisplacementPredictor, load_predictor
+    from emotive_stream import settings
+    from emotive_stream.pipeline import MeanDisplacementPredictor, Pipeline, load_predictor
 
     rt = realtime_params()
     rows = {
@@ -315,16 +316,13 @@ def main() -> None:
         name, make, params = rows[key]
         bare = float("nan")
         if make is None:  # the model rows: the node loads the model itself, as deployed
-            loaded = load_predictor("", "cpu", str(params.get("precision", "fp32")))
-            if params.get("num_threads"):
-                torch.set_num_threads(int(params["num_threads"]))
-            bare = bare_forward_s(
-                _WithIters(
-                    loaded.predictor, params.get("iterations") or None, params.get("input_scale", 1.0)
-                ),
-                packets,
-                1,
-            )
+            margs = settings.model_args({**params, "device": "cpu"})  # the schema: defaults, checks
+            loaded = load_predictor(margs.checkpoint, margs.device, margs.precision, margs.streaming)
+            if margs.num_threads:
+                torch.set_num_threads(margs.num_threads)
+            cfg = settings.pipeline_config(params, loaded.input_size)
+            scale = Pipeline(loaded.predictor, cfg).input_scale_for((H, W))  # auto: as the node picks it
+            bare = bare_forward_s(_WithIters(loaded.predictor, cfg.predictor_iters, scale), packets, 1)
         for busy in (False, True) if not args.no_busy else (False,):
             hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
             try:

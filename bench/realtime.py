@@ -25,14 +25,18 @@ import yaml
 
 from emotive_core.data.synthetic import SceneConfig, generate_sequence
 from emotive_core.metrics import epe, log_mid, mid_valid_mask
+from emotive_stream import settings
 from emotive_stream.pipeline import load_predictor
 
 REALTIME = Path(__file__).resolve().parents[1] / "config" / "emotive_node_realtime.yaml"
 
 
 def realtime_settings() -> dict:
-    """The node parameters of config/emotive_node_realtime.yaml (its `/**:` section: any node name)."""
-    return yaml.safe_load(REALTIME.read_text())["/**"]["ros__parameters"]
+    """The node parameters of config/emotive_node_realtime.yaml (its `/**:` section: any node name),
+    checked by the settings schema (`SettingError` naming a bad one)."""
+    values = yaml.safe_load(REALTIME.read_text())["/**"]["ros__parameters"]
+    settings.validate(values)
+    return values
 
 
 def run(seq, precision: str, iters: int | None, scale: float, score: bool = True) -> dict[str, float]:
@@ -77,10 +81,11 @@ def main() -> None:
         f"profile {REALTIME.name}: precision {rt['precision']}, iterations {rt['iterations']}, input_scale "
         f"{rt['input_scale']}, num_threads {rt['num_threads']}"
     )
+    iters = settings.pipeline_config(rt).predictor_iters  # iterations 0 = the model's default: None
     rows = [
         ("full size (fp32, 6 it, scale 1)", "fp32", None, 1.0),
-        ("profile, bf16", "bf16", rt["iterations"] or None, rt["input_scale"]),
-        ("profile", rt["precision"], rt["iterations"] or None, rt["input_scale"]),
+        ("profile, bf16", "bf16", iters, rt["input_scale"]),
+        ("profile", rt["precision"], iters, rt["input_scale"]),
     ]
     torch.set_num_threads(1)
     print(

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import bisect
+import dataclasses
 import json
 import math
 import sys
@@ -31,6 +32,7 @@ import numpy as np
 
 from emotive_core.errors import EmotiveError
 from emotive_ros.bag_convert import DEFAULT_GT_PREFIX, gt_topics
+from emotive_stream import settings
 
 __all__ = [
     "OUTPUT_NAMES",
@@ -412,7 +414,7 @@ def process_bag(
     *,
     predictor: Any = None,
     checkpoint: str = "",
-    device: str = "cpu",
+    device: str = "auto",
     force: bool = False,
     progress: bool = True,
     report: bool = True,
@@ -458,6 +460,8 @@ def process_bag(
     if predictor is None:
         model = load_predictor(checkpoint, device, precision)
         predictor, source, random_init = model.predictor, model.source, model.random_init
+        if cfg.model_input_size is None:  # input_scale auto: the checkpoint's training size, as the node
+            cfg = dataclasses.replace(cfg, model_input_size=model.input_size)
     else:
         source, random_init = type(predictor).__name__, False
     if random_init:
@@ -653,29 +657,6 @@ def add_process(sub: argparse._SubParsersAction) -> None:
         help=f"comma-separated subset of {','.join(OUTPUT_NAMES)} (default {','.join(DEFAULT_OUTPUTS)})",
     )
     p.add_argument("--vis", action="store_true", help="also write flow_vis and mid_vis (bgr8)")
-    p.add_argument(
-        "--window-ms", type=int, default=100, help="window length in ms (default 100, as in the paper)"
-    )
-    p.add_argument("--hop-ms", type=int, default=0, help="hop between windows in ms; 0 = window")
-    p.add_argument("--iterations", type=int, default=0, help="GRU iterations; 0 = the model's default (6)")
-    p.add_argument("--input-scale", type=float, default=1.0, help="spatial scale of the model input, (0, 1]")
-    p.add_argument("--max-output-rate-hz", type=float, default=0.0, help="0 = every window")
-    p.add_argument(
-        "--publish-empty", action="store_true", help="write zero motion for windows without events"
-    )
-    p.add_argument("--frame-id", default="", help="output frame_id ('' = the input's)")
-    p.add_argument(
-        "--sensor-size", default="", metavar="HxW", help="overrides the messages' (needed above 2048x2048)"
-    )
-    p.add_argument("--checkpoint", default="", help="model checkpoint (default: the embedded model)")
-    p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, auto)")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
-    p.add_argument(
-        "--precision",
-        default="fp32",
-        choices=("fp32", "bf16"),
-        help="inference precision (bf16: convolutions in bfloat16, faster on AMX / AVX512-BF16 CPUs)",
-    )
     p.add_argument("--match-tolerance-ms", type=float, default=10.0, help="GT matching tolerance on stamps")
     p.add_argument("--force", action="store_true", help="overwrite the output bag and report")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -685,32 +666,21 @@ def add_process(sub: argparse._SubParsersAction) -> None:
         help="also score the motion without labels as `emotive-eval --unlabelled` does "
         "(report in OUT.unlabelled/)",
     )
+    settings.add_flags(p, "process")  # the settings shared with the node, from the one schema
     p.set_defaults(func=run_process)
 
 
 def run_process(args: argparse.Namespace) -> int:
-    from emotive_core.recordings import parse_sensor_size
-    from emotive_stream.pipeline import PipelineConfig
-
-    if args.threads < 0:
-        raise ProcessError(f"--threads must be >= 0, got {args.threads}")
-    if args.threads:
+    values = settings.values_from_args(args, "process")  # validated: SettingError names a bad one
+    margs = settings.model_args(values)
+    if margs.num_threads:
         import torch
 
-        torch.set_num_threads(args.threads)
+        torch.set_num_threads(margs.num_threads)
     outputs = [o.strip() for o in args.outputs.split(",") if o.strip()]
     if args.vis:
         outputs += [o for o in ("flow_vis", "mid_vis") if o not in outputs]
-    cfg = PipelineConfig(
-        window_us=args.window_ms * 1000,
-        hop_us=args.hop_ms * 1000 if args.hop_ms else None,
-        publish_empty=args.publish_empty,
-        iterations=args.iterations or None,
-        input_scale=args.input_scale,
-        max_output_rate_hz=args.max_output_rate_hz,
-        frame_id=args.frame_id,
-        sensor_size=parse_sensor_size(args.sensor_size) if args.sensor_size else None,
-    )
+    cfg = settings.pipeline_config(values)  # the model's training size is added once it is loaded
     opts = ProcessOptions(
         event_topic=args.topic,
         camera_info_topic=args.camera_info_topic,
@@ -726,11 +696,11 @@ def run_process(args: argparse.Namespace) -> int:
         args.out,
         cfg,
         opts,
-        checkpoint=args.checkpoint,
-        device=args.device,
+        checkpoint=margs.checkpoint,
+        device=margs.device,
         force=args.force,
         progress=not args.no_progress,
-        precision=args.precision,
+        precision=margs.precision,
     )
     print(f"input      {args.inp}: {s.messages} messages on {s.event_topic} [{s.event_type}]")
     print(f"model      {s.model}" + ("  (RANDOM INIT: outputs are meaningless)" if s.random_init else ""))

@@ -14,7 +14,7 @@ convention); inputs are relative names, outputs private (`~/flow` is `/event_cam
         without depth: velocity fields `vx_over_z` ...), `~/flow_vis` and `~/mid_vis` bgr8,
         `~/trajectory` 32FC<C> (docs/interfaces-trajectory.md), `/diagnostics` DiagnosticArray
         (~1 Hz); with `sub_steps` K, `~/flow` and `~/motion_in_depth` carry K messages per window
-Parameters: `emotive_ros/node_params.py` (the one table; `emotive_node --help`).
+Parameters: the node's settings of `emotive_stream/settings.py` (the one schema; `emotive_node --help`).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from emotive_core.errors import EmotiveError
-from emotive_ros import node_params
+from emotive_stream import settings
 from emotive_stream.pipeline import (
     Job,
     LoadedModel,
@@ -54,7 +54,6 @@ from emotive_stream.pipeline import (
     Predictor,
     WindowOutput,
     load_predictor,
-    sensor_size_override,
 )
 from msg_adapters.events import SensorSizeError
 
@@ -96,11 +95,11 @@ class _TakenByTheDecodeThread(CallbackGroup):
 
 #: Graph poll period while the event type is unknown (s).
 DETECT_PERIOD_S = 0.02
-PARAMETERS = node_params.PARAMETERS  # the one table (emotive_ros/node_params.py)
+PARAMETERS = settings.for_front_end("node")  # the node's settings (emotive_stream/settings.py)
 OUTPUT_TOPICS = ("flow", "motion_in_depth", "scene_flow", "flow_vis", "mid_vis", "trajectory")
 
 
-#: rcl parameter type per `node_params.Param.kind` ("scale": a double or the string "auto").
+#: rcl parameter type per `settings.Setting.kind` ("scale": a double or the string "auto").
 _ROS_TYPES = {
     "bool": ParameterType.PARAMETER_BOOL,
     "int": ParameterType.PARAMETER_INTEGER,
@@ -110,20 +109,23 @@ _ROS_TYPES = {
 }
 
 
-def _descriptor(p: node_params.Param) -> ParameterDescriptor:
-    """The rcl descriptor of a table entry (ranges shown by `ros2 param describe`)."""
+def _descriptor(s: settings.Setting) -> ParameterDescriptor:
+    """The rcl descriptor of a setting (`settings.descriptor`; ranges shown by `ros2 param describe`)."""
+    data = settings.descriptor(s)
     d = ParameterDescriptor(
-        name=p.name,
-        type=_ROS_TYPES[p.kind],
-        description=p.description,
-        additional_constraints=f"allowed: {node_params.allowed(p)}",
-        read_only=p.read_only,
-        dynamic_typing=p.kind == "scale",
+        name=data.name,
+        type=_ROS_TYPES[data.kind],
+        description=data.description,
+        additional_constraints=data.additional_constraints,
+        read_only=data.read_only,
+        dynamic_typing=data.dynamic_typing,
     )
-    if p.kind == "int" and p.lo is not None:
-        d.integer_range = [IntegerRange(from_value=int(p.lo), to_value=int(p.hi), step=1)]
-    elif p.kind == "float" and p.lo is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(p.lo), to_value=float(p.hi), step=0.0)]
+    if data.integer_range is not None:
+        lo, hi = data.integer_range
+        d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
+    if data.floating_point_range is not None:
+        flo, fhi = data.floating_point_range
+        d.floating_point_range = [FloatingPointRange(from_value=flo, to_value=fhi, step=0.0)]
     return d
 
 
@@ -145,7 +147,7 @@ class _Counters:
 class EmotiveNode(Node):
     """The EMoTive ROS 2 node. `predictor` / `decoder` may be injected (tests, benchmarks).
 
-    Bad parameters raise `node_params.ParameterError` with one line naming the parameter and
+    Bad parameters raise `settings.SettingError` with one line naming the parameter and
     its allowed values (`main` prints it and exits 2).
     """
 
@@ -163,15 +165,13 @@ class EmotiveNode(Node):
 
         self.model_input_size: tuple[int, int] | None = None  # (H, W) the checkpoint was trained at
         if predictor is None:
-            reason = node_params.check_device(self._p("device"))
-            if reason:
-                raise node_params.ParameterError(reason)
-            if self._p("num_threads") > 0:
+            margs = settings.model_args(self._values())  # the device checked against this machine
+            if margs.num_threads > 0:
                 import torch
 
-                torch.set_num_threads(self._p("num_threads"))
+                torch.set_num_threads(margs.num_threads)
             model: LoadedModel = load_predictor(
-                self._p("checkpoint"), self._p("device"), self._p("precision"), bool(self._p("streaming"))
+                margs.checkpoint, margs.device, margs.precision, margs.streaming
             )
             predictor = model.predictor
             self.model_source = model.source
@@ -220,7 +220,7 @@ class EmotiveNode(Node):
         else:  # detect: subscribe at once to the publishers' type, else DEFAULT_EVENT_TYPE; keep watching
             self._detect_event_type()
             if self._event_sub is None:
-                self._try_subscribe_events(node_params.DEFAULT_EVENT_TYPE)
+                self._try_subscribe_events(settings.DEFAULT_EVENT_TYPE)
             self._detect_timer = self.create_timer(DETECT_PERIOD_S, self._detect_event_type)
         if self._p("camera_info_topic"):
             self.create_subscription(CameraInfo, self._p("camera_info_topic"), self._on_camera_info, AUX_QOS)
@@ -242,58 +242,44 @@ class EmotiveNode(Node):
 
     # ------------------------------------------------------------ parameters
     def _declare_parameters(self) -> None:
-        """Declare every parameter of `node_params.PARAMETERS`; one-line ParameterError if bad."""
+        """Declare every node setting (`PARAMETERS`) as a parameter; one-line SettingError if bad."""
         from rclpy.exceptions import ParameterException
 
-        table = node_params.by_name()
+        table = {p.name: p for p in PARAMETERS}
         builtin = {"use_sim_time", "start_type_description_service"}  # declared by rclpy itself
         unknown = sorted(set(self._parameter_overrides) - set(table) - builtin)
         if unknown:  # a shared params file (`/**:`) may carry other nodes' parameters: warn only
             self.get_logger().warning(
                 f"ignored unknown parameter(s) {', '.join(unknown)}; known: {', '.join(table)}"
             )
-        for p in node_params.PARAMETERS:
+        for p in PARAMETERS:
             given = self._parameter_overrides.get(p.name)
-            value = given.value if given is not None else p.default
-            reason = node_params.validate({p.name: value})
-            if reason:
-                raise node_params.ParameterError(reason)
+            settings.check(p.name, given.value if given is not None else p.default)
             try:
                 self.declare_parameter(p.name, p.default, _descriptor(p))
             except ParameterException as err:  # rclpy's own checks (types, ranges)
-                raise node_params.ParameterError(
-                    f"parameter {p.name!r}: {err}; allowed: {node_params.allowed(p)}"
+                raise settings.SettingError(
+                    p.name, f"setting {p.name!r}: {err}; allowed: {settings.allowed(p)}"
                 ) from None
-        problem = self._validate({p.name: self._p(p.name) for p in node_params.PARAMETERS})
-        if problem:
-            raise node_params.ParameterError(problem)
+        settings.validate(self._values())
 
     def _p(self, name: str) -> Any:
         return self.get_parameter(name).value
 
+    def _values(self) -> dict[str, Any]:
+        """name -> current value of every parameter."""
+        return {p.name: self._p(p.name) for p in PARAMETERS}
+
     def _config(self) -> PipelineConfig:
-        window_us = int(self._p("window_ms")) * 1000
-        hop_ms = int(self._p("hop_ms"))
-        scale = self._p("input_scale")
-        return PipelineConfig(
-            window_us=window_us,
-            hop_us=hop_ms * 1000 if hop_ms else None,
-            publish_empty=bool(self._p("publish_empty")),
-            iterations=int(self._p("iterations")) or None,
-            input_scale=scale if scale == node_params.AUTO else float(scale),
-            model_input_size=self.model_input_size,
-            max_output_rate_hz=float(self._p("max_output_rate_hz")),
-            frame_id=str(self._p("frame_id")),
-            sensor_size=sensor_size_override(int(self._p("sensor_height")), int(self._p("sensor_width"))),
-        )
+        return settings.pipeline_config(self._values(), self.model_input_size)
 
     @staticmethod
     def _validate(values: dict[str, Any]) -> str:
         """'' when the values are acceptable, else one line naming the parameter and allowed values."""
-        return node_params.validate(values)
+        return settings.problem(values)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        values = {p.name: self.get_parameter(p.name).value for p in node_params.PARAMETERS}
+        values = self._values()
         values.update({p.name: p.value for p in params})
         reason = self._validate(values)
         return SetParametersResult(successful=not reason, reason=reason)
@@ -312,7 +298,7 @@ class EmotiveNode(Node):
 
     # ---------------------------------------------------------------- inputs
     def _detect_event_type(self) -> None:
-        """Detect mode: follow the event topic's publishers' type (node_params.EVENT_TYPE_RULE).
+        """Detect mode: follow the event topic's publishers' type (settings.EVENT_TYPE_RULE).
 
         Polled every `DETECT_PERIOD_S`. Subscribed to a type that no publisher has while a
         publisher has another known type: switch to that type (logged, counted in diagnostics
@@ -323,11 +309,11 @@ class EmotiveNode(Node):
         types = sorted({info.topic_type for info in self.get_publishers_info_by_topic(topic)})
         if not types or self.event_type in types:
             return
-        usable = [t for t in types if t in node_params.EVENT_TYPES]
+        usable = [t for t in types if t in settings.EVENT_TYPES]
         if not usable:
             self._warn_once(
                 f"type:{types}",
-                f"{topic} carries {types}, none of them an event type ({', '.join(node_params.EVENT_TYPES)})",
+                f"{topic} carries {types}, none of them an event type ({', '.join(settings.EVENT_TYPES)})",
             )
             return
         if self._event_sub is not None:
@@ -616,9 +602,9 @@ class EmotiveNode(Node):
         H, W = sensor_size
         how = (
             f"auto from the checkpoint's training size {self.model_input_size[0]}x{self.model_input_size[1]}"
-            if self.pipeline.config.input_scale == node_params.AUTO and self.model_input_size
+            if self.pipeline.config.input_scale == settings.AUTO and self.model_input_size
             else "auto, but the checkpoint records no training size: full resolution"
-            if self.pipeline.config.input_scale == node_params.AUTO
+            if self.pipeline.config.input_scale == settings.AUTO
             else "set by the input_scale parameter"
         )
         self.get_logger().info(
@@ -763,7 +749,7 @@ def run(args: list[str] | None = None) -> int:
     try:
         node = EmotiveNode()
         rclpy.spin(node)
-    except node_params.ParameterError as err:
+    except settings.SettingError as err:
         print(f"emotive_node: {err}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):

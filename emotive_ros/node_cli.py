@@ -1,8 +1,9 @@
 """`emotive_node` / `ros2 run emotive_ros emotive_node`: the checks that must run before rclpy loads.
 
-`--help` prints the parameter table and exits 0 (no ROS start-up). A `RMW_IMPLEMENTATION` whose
-library is not installed would make rcl exit the process with code 102 while rclpy is imported;
-it is refused here with one line instead (rc 1). Then `emotive_ros.node.run` spins the node.
+`--help` prints the node's settings (`emotive_stream.settings`) and exits 0 (no ROS start-up). A
+`RMW_IMPLEMENTATION` whose library is not installed would make rcl exit the process with code 102
+while rclpy is imported; it is refused here with one line instead (rc 1). Then `emotive_ros.node.run`
+spins the node.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import os
 import sys
 from pathlib import Path
 
-from emotive_ros import node_params
+from emotive_stream import settings
 
 __all__ = ["main", "missing_rmw"]
 
@@ -45,7 +46,7 @@ def main(args: list[str] | None = None) -> int:
     argv = list(sys.argv if args is None else args)
     own = argv[1 : argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
     if "-h" in own or "--help" in own:
-        print(node_params.help_text(Path(argv[0]).name if argv else "emotive_node"))
+        print(settings.help_text(Path(argv[0]).name if argv else "emotive_node"))
         return 0
     reason = missing_rmw()
     if reason:

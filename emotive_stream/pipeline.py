@@ -26,6 +26,7 @@ import numpy as np
 
 from emotive_core.errors import EmotiveError
 from emotive_core.events import check_sensor_size
+from emotive_stream import settings
 from emotive_stream.windows import EventWindower, Window
 from msg_adapters.pointcloud import SCENE_FLOW_DTYPE, make_scene_flow_points
 
@@ -87,42 +88,40 @@ class Predictor(Protocol):
 
 @dataclass(frozen=True)
 class PipelineConfig:
-    """Windowing and inference settings (times in microseconds)."""
+    """Windowing and inference settings (times in microseconds). Front ends build it from the
+    settings schema (`emotive_stream.settings.pipeline_config`), which validates the values."""
 
     window_us: int = 100_000  # paper 4.1: dt = 100 ms (docs/design-choices.md)
     hop_us: int | None = None  # None: = window_us (back-to-back windows)
     publish_empty: bool = False  # empty windows: False = no output, True = zero motion (flow 0, M 1)
-    iterations: int | None = None  # GRU iterations; None = the model's default (6)
-    input_scale: float | str = 1.0  # (0, 1], or "auto": the model's training size (model_input_size)
+    iterations: int = 0  # GRU iterations; 0 = the model's default (settings: the one sentinel)
+    input_scale: float | str = "auto"  # 0.125..1, or "auto": the model's training size (model_input_size)
     model_input_size: tuple[int, int] | None = None  # (H, W) the checkpoint was trained at
     max_output_rate_hz: float = 0.0  # 0 = unlimited; applied in sensor time
     frame_id: str = ""  # "" = the input's header.frame_id
     sensor_size: tuple[int, int] | None = None  # (H, W); None = from the messages
-    backward_tolerance_us: int = 1_000
-    max_gap_us: int = 5_000_000
-    max_buffer_events: int = 20_000_000
 
     def __post_init__(self) -> None:
         if not (self.max_output_rate_hz >= 0.0 and math.isfinite(self.max_output_rate_hz)):
             raise PipelineError(f"max_output_rate_hz must be finite and >= 0, got {self.max_output_rate_hz}")
-        if self.input_scale != "auto" and not (
-            isinstance(self.input_scale, (int, float)) and 0.0 < self.input_scale <= 1.0
-        ):
-            raise PipelineError(f"input_scale must be 'auto' or in (0, 1], got {self.input_scale!r}")
-        if self.iterations is not None and not 1 <= self.iterations <= 64:
-            raise PipelineError(f"iterations must be in [1, 64] or None, got {self.iterations}")
+        settings.check("input_scale", self.input_scale)  # the schema's bounds, one place
+        settings.check("iterations", self.iterations)
         if self.sensor_size is not None:
             check_sensor_size(self.sensor_size)
 
+    @property
+    def predictor_iters(self) -> int | None:
+        """`iterations` as the predictor takes it: None for the model's default."""
+        return self.iterations or None
+
     def make_windower(self) -> EventWindower:
-        """A windower for these settings (empty windows emitted only when they are published)."""
+        """A windower for these settings (empty windows emitted only when they are published; a
+        time gap resets the grid after 5 s or one window + hop, whichever is longer)."""
         return EventWindower(
             self.window_us,
             self.hop_us,
             emit_empty=self.publish_empty,
-            backward_tolerance_us=self.backward_tolerance_us,
-            max_gap_us=max(self.max_gap_us, self.window_us + (self.hop_us or self.window_us)),
-            max_buffer_events=self.max_buffer_events,
+            max_gap_us=max(5_000_000, self.window_us + (self.hop_us or self.window_us)),
         )
 
 
@@ -295,14 +294,7 @@ class Pipeline:
         """Swap the settings; a new window length, hop or empty policy restarts the windowing."""
         old = self.config
         self.config = config
-        keys = (
-            "window_us",
-            "hop_us",
-            "publish_empty",
-            "backward_tolerance_us",
-            "max_gap_us",
-            "max_buffer_events",
-        )
+        keys = ("window_us", "hop_us", "publish_empty")
         if any(getattr(old, k) != getattr(config, k) for k in keys):
             stats, epoch = self.windower.stats, self.windower.epoch
             self.windower = config.make_windower()
@@ -386,7 +378,8 @@ class Pipeline:
             raise SensorSizeLimitError(
                 f"event messages declare a {size[1]}x{size[0]} (width x height) sensor, more than the "
                 f"{MAX_SENSOR_SIZE[1]}x{MAX_SENSOR_SIZE[0]} limit; set the sensor size explicitly "
-                "(node parameters sensor_width / sensor_height, emotive-bag process --sensor-size HxW)"
+                "(settings sensor_width / sensor_height: node parameters, emotive-bag process "
+                "--sensor-width / --sensor-height)"
             )
         return events
 
@@ -401,7 +394,8 @@ class Pipeline:
         size = self.sensor_size
         if size is None:
             raise PipelineError(
-                "sensor size unknown: the event messages carry height/width 0; set PipelineConfig.sensor_size"
+                "sensor size unknown: the event messages carry height/width 0; set the sensor size "
+                "(settings sensor_width / sensor_height)"
             )
         depth = self._depth
         if depth is not None and depth.shape != size:
@@ -457,7 +451,7 @@ class Pipeline:
             (H, W),
             t_start_us=win.t_start_us,
             window_us=win.window_us,
-            iters=cfg.iterations,
+            iters=cfg.predictor_iters,
             input_scale=self.input_scale_for((H, W)),
         )
         flow = _as_array("flow", motion.flow, (2, H, W))

@@ -3,7 +3,7 @@
     ros2 launch emotive_ros emotive.launch.py namespace:=/cam1 checkpoint:=/path/model.pt
     ros2 launch emotive_ros emotive.launch.py --show-args      # every argument
 
-One launch argument per node parameter (`emotive_ros.node_params.PARAMETERS`); an argument left
+One launch argument per node parameter (`emotive_stream.settings.for_front_end("node")`); an argument left
 at its default `(params file)` keeps the value of `params_file`. `namespace` is the camera's:
 the node reads `<namespace>/events` and `<namespace>/camera_info`. `discovery_range` sets
 ROS_AUTOMATIC_DISCOVERY_RANGE for this node only (not for the launch that includes this one).
@@ -19,9 +19,11 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from emotive_ros.node_params import PARAMETERS
+from emotive_stream.settings import for_front_end
 from launch import LaunchContext, LaunchDescription
 
+#: The node's parameters (the settings schema's node front end).
+PARAMETERS = for_front_end("node")
 #: Default of every parameter argument: "keep the params file's value".
 FROM_FILE = "(params file)"
 

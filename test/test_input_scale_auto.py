@@ -12,9 +12,9 @@ from emotive_stream.pipeline import (
     MeanDisplacementPredictor,
     Pipeline,
     PipelineConfig,
-    PipelineError,
     load_predictor,
 )
+from emotive_stream.settings import SettingError
 
 
 def test_default_checkpoint_records_its_training_size_and_auto_picks_it() -> None:
@@ -67,5 +67,5 @@ def test_auto_scale_reaches_the_predictor_and_fixed_scale_stays() -> None:
         for job in pipe.feed_events(ev):
             pipe.process(job)
         assert seen and seen[-1] == pytest.approx(want)
-    with pytest.raises(PipelineError, match="auto"):
+    with pytest.raises(SettingError, match="auto"):
         PipelineConfig(input_scale="big")

@@ -59,7 +59,9 @@ def _node(*args: str, env: dict[str, str] | None = None, timeout: float = 120) -
 
 
 def test_help_prints_every_parameter_and_exits_0() -> None:
-    from emotive_ros.node_params import PARAMETERS
+    from emotive_stream.settings import for_front_end
+
+    PARAMETERS = for_front_end("node")
 
     r = _node("--help")
     assert r.returncode == 0, r.stderr

@@ -17,6 +17,7 @@ from emotive_stream.pipeline import (
     load_predictor,
     nominal_intrinsics,
 )
+from emotive_stream.settings import SettingError
 
 H, W = 24, 32
 
@@ -150,8 +151,10 @@ def test_bad_predictor_output_is_a_typed_error() -> None:
 
 
 def test_bad_config_is_rejected() -> None:
-    with pytest.raises(PipelineError, match="input_scale"):
+    with pytest.raises(SettingError, match=r"'input_scale' = 0.0 .* 'auto' or a number in \[0.125, 1\]"):
         PipelineConfig(input_scale=0.0)
+    with pytest.raises(SettingError, match="'iterations' = None"):
+        PipelineConfig(iterations=None)  # type: ignore[arg-type]
     with pytest.raises(PipelineError, match="max_output_rate_hz"):
         PipelineConfig(max_output_rate_hz=-1.0)
     with pytest.raises(PipelineError, match="does not exist"):

@@ -439,7 +439,7 @@ def _msgs(bag: Path) -> list:
         return list(iter_messages(r, TOPIC))
 
 
-# -------------------------------------------------------------- 6. --sensor-size
+# -------------------------------------------------------------- 6. --sensor-width / --sensor-height
 def test_process_sensor_size_above_limit_needs_override(
     tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
@@ -453,5 +453,6 @@ def test_process_sensor_size_above_limit_needs_override(
     args = ["process", str(tmp_path / "big"), "--no-progress", "--window-ms", "5", "--iterations", "1"]
     assert bag_main([*args[:2], str(tmp_path / "o1"), *args[2:]]) == 2
     assert "8000x8000" in capsys.readouterr().err and not (tmp_path / "o1").exists()
-    assert bag_main([*args[:2], str(tmp_path / "o2"), *args[2:], "--sensor-size", f"{H}x{W}"]) == 0
+    size = ["--sensor-height", str(H), "--sensor-width", str(W)]
+    assert bag_main([*args[:2], str(tmp_path / "o2"), *args[2:], *size]) == 0
     assert list_topics(tmp_path / "o2")[0].count > 0

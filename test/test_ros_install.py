@@ -179,7 +179,9 @@ def test_launch_file_exposes_every_parameter_and_scopes_discovery(monkeypatch: p
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     desc = mod.generate_launch_description()
-    from emotive_ros.node_params import PARAMETERS
+    from emotive_stream.settings import for_front_end
+
+    PARAMETERS = for_front_end("node")
 
     names = {n for n, _ in made["args"]}
     assert {p.name for p in PARAMETERS} | {"namespace", "params_file", "discovery_range"} <= names
