@@ -730,6 +730,8 @@ def _unlabelled_summary(args: argparse.Namespace) -> None:
     from emotive_ros.bag_tool import export_events
 
     ckpt = args.checkpoint or default_checkpoint()
+    if ckpt is None:
+        raise ProcessError("--unlabelled-summary needs a model: pass --checkpoint (this build ships none)")
     with tempfile.TemporaryDirectory() as tmp:
         npz = Path(tmp) / f"{Path(args.inp).name}.npz"
         export_events(Path(args.inp), npz, topic=args.topic, progress=False)

@@ -294,7 +294,7 @@ def _ok(s: Setting, v: Any) -> bool:
     if s.kind == "scale":
         if isinstance(v, str):
             return v == AUTO
-        return _is_number(v) and s.lo <= v <= s.hi  # type: ignore[operator]
+        return _is_number(v) and s.lo <= v <= s.hi
     if s.kind == "bool":
         return isinstance(v, bool)
     if s.kind == "int" and not (isinstance(v, int) and not isinstance(v, bool)):
@@ -438,6 +438,7 @@ def _scale(text: str) -> float | str:
 
 
 _ARG_TYPES: dict[str, Any] = {"int": int, "float": float, "str": str, "scale": _scale}
+_METAVARS = {"int": "N", "float": "X", "str": "TEXT", "scale": "auto|X"}
 
 
 def add_flags(parser: argparse.ArgumentParser, front_end: Literal["node", "process"] = "process") -> None:
@@ -465,7 +466,7 @@ def add_flags(parser: argparse.ArgumentParser, front_end: Literal["node", "proce
                 type=_ARG_TYPES[s.kind],
                 default=s.default,
                 help=text,
-                metavar=s.name.upper(),
+                metavar=_METAVARS[s.kind],
             )
 
 
