@@ -1,4 +1,5 @@
-# Parameters of emotive_node (every one; `emotive_node --help` prints the same table).
+# Parameters of emotive_node (every one; `emotive_node --help` prints the same table, from the
+# settings schema emotive_stream/settings.py; a test keeps this file equal to it).
 #   ros2 run emotive_ros emotive_node --ros-args -r __ns:=/event_camera --params-file emotive_node.yaml
 # The key `/**:` applies to the node in any namespace and under any name (two cameras can share
 # this file); to scope it to one node write its full name instead, e.g. `/cam1/emotive_node:`.

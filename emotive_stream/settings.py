@@ -266,6 +266,11 @@ def defaults(front_end: Literal["node", "process"] = "node") -> dict[str, Any]:
     return {s.name: s.default for s in for_front_end(front_end)}
 
 
+def _all_defaults() -> dict[str, Any]:
+    """name -> default of every setting (the rules over several settings read the missing ones)."""
+    return {s.name: s.default for s in SETTINGS}
+
+
 def flag(s: Setting) -> str:
     """The command-line flag of `s`: `--` + name with `_` -> `-`."""
     return "--" + s.name.replace("_", "-")
@@ -331,14 +336,17 @@ def problem(values: Mapping[str, Any]) -> str:
 
 def validate(values: Mapping[str, Any]) -> None:
     """Check `values` (a subset of the settings; the rules over several settings take the
-    defaults for the others); SettingError naming the first bad one and its allowed values."""
+    defaults for the others); SettingError naming the first bad one and its allowed values.
+
+    Each value alone (`check`), then: sensor_width and sensor_height both 0 or both > 0;
+    hop_ms at most 10 x window_ms."""
     table = by_name()
     for name, v in values.items():
         s = table.get(name)
         if s is None:
             raise SettingError(name, f"unknown setting {name!r}; known: {', '.join(table)}")
         check(name, v)
-    full = {**defaults(), **values}
+    full = {**_all_defaults(), **values}
     if (full["sensor_width"] > 0) != (full["sensor_height"] > 0):
         raise SettingError(
             "sensor_width",
@@ -489,7 +497,7 @@ def pipeline_config(
     from emotive_stream.pipeline import PipelineConfig
 
     validate(values)
-    v = {**defaults(), **values}
+    v = {**_all_defaults(), **values}
     hop_ms = int(v["hop_ms"])
     width, height = int(v["sensor_width"]), int(v["sensor_height"])
     scale = v["input_scale"]
@@ -521,7 +529,7 @@ def model_args(values: Mapping[str, Any]) -> ModelArgs:
     """The model-loading arguments from setting values (missing ones take their defaults), validated;
     the device is checked against this machine (`check_device`)."""
     validate(values)
-    v = {**defaults(), **values}
+    v = {**_all_defaults(), **values}
     check_device(str(v["device"]))
     return ModelArgs(
         checkpoint=str(v["checkpoint"]),

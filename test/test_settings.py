@@ -42,10 +42,12 @@ def test_import_needs_no_torch_rclpy_or_argparse() -> None:
     assert out.stdout.strip() == "[]"
 
 
-def test_min_input_scale_is_the_cores() -> None:
+def test_bounds_are_the_cores() -> None:
+    from emotive_core.model.emotive import PRECISIONS
     from emotive_core.model.weights import MIN_INPUT_SCALE
 
     assert settings.MIN_INPUT_SCALE == MIN_INPUT_SCALE == settings.by_name()["input_scale"].lo
+    assert settings.by_name()["precision"].choices == PRECISIONS
 
 
 def test_process_flags_are_the_schema() -> None:
