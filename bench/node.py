@@ -5,7 +5,8 @@ loopback DDS to an EmotiveNode in this process, by a harness in another process 
 would be) that also subscribes to every output topic (as RViz would) and records when each flow
 arrives, so that the harness's Python work does not share the node's GIL. Rows, in one run:
 - `stand-in`: the `MeanDisplacementPredictor` (the node's own cost: decode, windowing, messages);
-- `default full`: the embedded default model as the node loads it (fp32, 6 iterations, input_scale 1);
+- `default full`: the embedded default model as the node loads it, with the node's defaults (fp32,
+  6 iterations, input_scale auto: 0.2 at 480x640 for the 96x128 model);
 - `realtime`: the same model with config/emotive_node_realtime.yaml;
 each alone and with one competing busy process (`python -c "while True: pass"`).
 Measured per row:
