@@ -177,13 +177,13 @@ def carla_source(seq_dir: str | Path) -> SourceSequence:
 
     return SourceSequence(
         name,
-        tuple(seq.sensor_size),
+        seq.sensor_size,
         seq.K,
         t_begin,
         t_end,
         h5.slice,
         windows,
-        load,  # type: ignore[arg-type]
+        load,
     )
 
 
@@ -215,9 +215,7 @@ def dsec_source(seq_dir: str | Path, rectify: str = "round") -> SourceSequence:
         s = ds[i]
         return GroundTruth(s.t_start_us, s.window_us, s.flow, s.flow_valid, s.mid, s.mid_valid, s.depth)
 
-    return SourceSequence(
-        seq.name, tuple(seq.sensor_size), seq.calib["K"], t_begin, t_end, events, windows, load
-    )  # type: ignore[arg-type]
+    return SourceSequence(seq.name, seq.sensor_size, seq.calib["K"], t_begin, t_end, events, windows, load)
 
 
 # ------------------------------------------------------------------------- packets
@@ -339,6 +337,7 @@ def write_bag(
             while aux and (until_ns is None or aux[0][0] <= until_ns):
                 t_ns, _, kind, i = heapq.heappop(aux)
                 if kind == "camera_info":
+                    assert source.K is not None  # camera_info entries are queued only with a K
                     msg = images.camera_info_msg(source.K, (h, w), t_ns, opts.frame_id, "rosbags")
                     put(opts.camera_info_topic, CAMERA_INFO_TYPE, t_ns, msg)
                     continue

@@ -14,6 +14,7 @@ import sys
 from collections.abc import Callable, Sequence
 from datetime import UTC
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 
@@ -26,6 +27,26 @@ EXPORT_SUFFIXES = (".npz", ".h5", ".hdf5")
 
 class ExportError(EmotiveError):
     """An export target that cannot be written (suffix, existing file)."""
+
+
+class EventExport(TypedDict):
+    """`export_events`: what was decoded from the event topic and written to `out`.
+
+    `sensor_size` (H, W) and `encoding` are None, the times (us) None, when no message decoded."""
+
+    topic: str
+    msgtype: str
+    encoding: str | None
+    sensor_size: tuple[int, int] | None
+    messages: int
+    events: int
+    on: int
+    off: int
+    t_first_us: int | None
+    t_last_us: int | None
+    time_sorted: bool
+    stats: str
+    out: str
 
 
 # ---------------------------------------------------------------- info
@@ -120,8 +141,8 @@ def _write_events(
 
 def export_events(
     bag: Path, out: Path, *, topic: str | None = None, force: bool = False, progress: bool = True
-) -> dict[str, object]:
-    """Decode the event topic of `bag` and write `out` (.npz / .h5); returns a summary dict."""
+) -> EventExport:
+    """Decode the event topic of `bag` and write `out` (.npz / .h5); returns a summary."""
     from tqdm import tqdm
 
     from emotive_core.event_writer import EventFileWriter
@@ -135,7 +156,8 @@ def export_events(
         raise ExportError(f"output {out} exists; refusing to overwrite it (pass --force)")
     info = find_event_topic(list_topics(bag), topic)
     decoder = PacketDecoder(errors="drop")
-    first_t = last_t = None
+    first_t: int | None = None
+    last_t: int | None = None
     sorted_ok = True
     on = 0
     with EventFileWriter(out, overwrite=force) as writer, open_bag(bag) as reader:
@@ -186,7 +208,8 @@ def run_export_events(args: argparse.Namespace) -> int:
     if is_recording(args.bag):
         return run_export_recording(args)
     s = export_events(args.bag, args.out, topic=args.topic, force=args.force, progress=not args.no_progress)
-    span = (s["t_last_us"] - s["t_first_us"]) / 1e6 if s["events"] else 0.0  # type: ignore[operator]
+    t_first, t_last = s["t_first_us"], s["t_last_us"]
+    span = (t_last - t_first) / 1e6 if s["events"] and t_first is not None and t_last is not None else 0.0
     size = s["sensor_size"]
     print(f"topic      {s['topic']} [{s['msgtype']}], encoding {s['encoding']}")
     print(f"sensor     {size[1]}x{size[0]} (width x height)" if size else "sensor     unknown (no messages)")

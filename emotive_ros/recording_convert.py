@@ -14,11 +14,15 @@ import argparse
 import sys
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 
 from emotive_core.events import EVENT_DTYPE
 from emotive_core.recordings import Recording, open_recording, parse_sensor_size
+
+if TYPE_CHECKING:  # bag_convert imports this module lazily (no cycle at run time)
+    from emotive_ros.bag_convert import ConvertOptions, ConvertSummary, GroundTruth, SourceSequence
 
 __all__ = [
     "BAG_SUFFIXES",
@@ -44,12 +48,38 @@ def sensor_size_arg(text: str | None) -> tuple[int, int] | None:
     return None if text is None else parse_sensor_size(text)
 
 
-def scan(rec: Recording, progress: bool = False) -> dict[str, object]:
+class RecordingStats(TypedDict):
+    """Event statistics of a recording file; the times are None when it holds no events."""
+
+    events: int
+    on: int
+    t_first_us: int | None
+    t_last_us: int | None
+
+
+class RecordingInfo(RecordingStats):
+    """`recording_info`: the statistics, the file and its format and sensor size (H, W)."""
+
+    path: str
+    format: str
+    sensor_size: tuple[int, int]
+
+
+class ExportSummary(RecordingStats):
+    """`export_recording`: the statistics, format, sensor size (H, W) and the file written."""
+
+    format: str
+    sensor_size: tuple[int, int]
+    out: str
+
+
+def scan(rec: Recording, progress: bool = False) -> RecordingStats:
     """One pass over the recording: events, ON events, first / last time (us)."""
     from tqdm import tqdm
 
     n = on = 0
-    t_first = t_last = None
+    t_first: int | None = None
+    t_last: int | None = None
     with tqdm(
         unit="ev", unit_scale=True, desc=f"scan {rec.path.name}", disable=not progress, file=sys.stderr
     ) as bar:
@@ -85,35 +115,45 @@ class _SequentialSlicer:
         return out
 
 
-def recording_source(path: Path, sensor_size: tuple[int, int] | None = None, *, progress: bool = False):  # noqa: ANN201
+def _no_ground_truth(i: int) -> GroundTruth:
+    """`load_gt` of a recording source: it lists no GT windows, so this is never called."""
+    from emotive_ros.bag_convert import ConvertError
+
+    raise ConvertError(f"a recording file has no ground truth (window {i} asked for)")
+
+
+def recording_source(
+    path: Path, sensor_size: tuple[int, int] | None = None, *, progress: bool = False
+) -> SourceSequence:
     """A `bag_convert.SourceSequence` over a recording file (no GT windows, no intrinsics)."""
     from emotive_ros.bag_convert import ConvertError, SourceSequence
 
     rec = open_recording(path, sensor_size)
     s = scan(rec, progress)
-    if not s["events"]:
+    t_first, t_last = s["t_first_us"], s["t_last_us"]
+    if not s["events"] or t_first is None or t_last is None:
         raise ConvertError(f"{path}: the recording holds no events")
     return SourceSequence(
         name=path.name,
         sensor_size=rec.sensor_size,
         K=None,
-        t_begin_us=int(s["t_first_us"]),  # type: ignore[arg-type]
-        t_end_us=int(s["t_last_us"]) + 1,  # type: ignore[arg-type]
+        t_begin_us=t_first,
+        t_end_us=t_last + 1,
         events=_SequentialSlicer(rec),
         windows=[],
-        load_gt=lambda i: None,  # type: ignore[arg-type,return-value]
+        load_gt=_no_ground_truth,
     )
 
 
 def convert_events(
     path: Path,
     out: Path,
-    options=None,  # noqa: ANN001 - bag_convert.ConvertOptions
+    options: ConvertOptions | None = None,
     *,
     sensor_size: tuple[int, int] | None = None,
     force: bool = False,
     progress: bool = True,
-):  # noqa: ANN201 - bag_convert.ConvertSummary
+) -> ConvertSummary:
     """`convert events FILE OUT`: a recording file -> mcap bag of EventPackets."""
     from emotive_ros.bag_convert import write_bag
 
@@ -128,7 +168,7 @@ def convert_events(
 
 def recording_info(
     path: Path, sensor_size: tuple[int, int] | None = None, progress: bool = False
-) -> dict[str, object]:
+) -> RecordingInfo:
     """Format, sensor size and event statistics of a recording file."""
     rec = open_recording(path, sensor_size)
     s = scan(rec, progress)
@@ -138,14 +178,15 @@ def recording_info(
 def run_info_recording(path: Path, sensor_size: tuple[int, int] | None) -> int:
     """`emotive-bag info FILE` for a recording file."""
     s = recording_info(path, sensor_size, progress=True)
-    h, w = s["sensor_size"]  # type: ignore[misc]
-    n = int(s["events"])  # type: ignore[arg-type]
+    h, w = s["sensor_size"]
+    n = s["events"]
     print(f"file       {s['path']}")
     print(f"format     {s['format']}")
     print(f"sensor     {w}x{h} (width x height)")
-    if n:
-        span = (int(s["t_last_us"]) - int(s["t_first_us"])) / 1e6  # type: ignore[arg-type]
-        on = int(s["on"])  # type: ignore[arg-type]
+    t_first, t_last = s["t_first_us"], s["t_last_us"]
+    if n and t_first is not None and t_last is not None:
+        span = (t_last - t_first) / 1e6
+        on = s["on"]
         print(f"events     {n} ({on} ON, {n - on} OFF, {100 * on / n:.1f} % ON)")
         print(f"time       {s['t_first_us']} .. {s['t_last_us']} us ({span:.6f} s)")
     else:
@@ -160,7 +201,7 @@ def export_recording(
     sensor_size: tuple[int, int] | None = None,
     force: bool = False,
     progress: bool = True,
-) -> dict[str, object]:
+) -> ExportSummary:
     """`export-events FILE OUT` for a recording file (.npz / .h5, as for a bag, streamed through
     `emotive_core.event_writer`); returns a summary."""
     from tqdm import tqdm
@@ -174,7 +215,8 @@ def export_recording(
         raise ExportError(f"output {out} exists; refusing to overwrite it (pass --force)")
     rec = open_recording(path, sensor_size)
     on = 0
-    first_t = last_t = None
+    first_t: int | None = None
+    last_t: int | None = None
     bar = tqdm(
         unit="ev", unit_scale=True, desc=f"export {rec.path.name}", disable=not progress, file=sys.stderr
     )
@@ -206,7 +248,7 @@ def run_export_recording(args: argparse.Namespace) -> int:
         force=args.force,
         progress=not args.no_progress,
     )
-    h, w = s["sensor_size"]  # type: ignore[misc]
+    h, w = s["sensor_size"]
     print(f"file       {args.bag} [{s['format']}]")
     print(f"sensor     {w}x{h} (width x height)")
     print(f"events     {s['events']} ({s['on']} ON)")

@@ -97,7 +97,8 @@ def _own_definitions(reader: Any) -> None:
 def _harden(reader: AnyReader, path: Path) -> None:
     """Per-reader fixes before opening: storage of an empty `storage_identifier`, own definitions."""
     for sub in reader.readers:
-        target = getattr(sub, "storage", sub)  # rosbag2: Reader wraps a DirectoryReader / file reader
+        # rosbag2: Reader wraps a DirectoryReader / file reader; Any: its internals are patched below
+        target: Any = getattr(sub, "storage", sub)
         plugins = getattr(type(target), "STORAGE_PLUGINS", None)
         if path.is_dir() and plugins is not None and "mcap" in plugins:
             storage = storage_of(path)

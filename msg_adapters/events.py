@@ -310,7 +310,7 @@ class PacketDecoder:
     def _count_seq(self, msg: object) -> None:
         if not hasattr(msg, "seq"):
             return
-        seq = int(msg.seq)  # type: ignore[attr-defined]
+        seq = int(msg.seq)
         if self._last_seq is not None:
             if seq > self._last_seq + 1:
                 self.stats.seq_gaps += seq - self._last_seq - 1

@@ -122,7 +122,7 @@ def _payload(data: np.ndarray, backend: Backend) -> Any:
     if backend == "rosbags":
         return raw.copy()
     out = array.array("B")
-    out.frombytes(memoryview(raw))
+    out.frombytes(raw.data)
     return out
 
 

@@ -9,7 +9,7 @@ when any coordinate or velocity is NaN / infinite. No sensor_msgs_py is needed.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -83,15 +83,11 @@ def scene_flow_msg(points: np.ndarray, stamp_ns: int, frame_id: str, backend: Ba
     ):
         raise PointCloudFormatError(f"scene flow points: expected fields {want} (+ rgb), got {names}")
     for n in want:
-        base = points.dtype.fields[n][0]
+        base = points.dtype[n]
         if base.kind != "f" or base.itemsize != 4:
             raise PointCloudFormatError(f"scene flow points: field {n} must be float32, got {base}")
-    if len(names) == 7 and (
-        points.dtype.fields["rgb"][0].kind not in "uf" or points.dtype.fields["rgb"][0].itemsize != 4
-    ):
-        raise PointCloudFormatError(
-            f"scene flow points: rgb must be 4 bytes, got {points.dtype.fields['rgb'][0]}"
-        )
+    if len(names) == 7 and (points.dtype["rgb"].kind not in "uf" or points.dtype["rgb"].itemsize != 4):
+        raise PointCloudFormatError(f"scene flow points: rgb must be 4 bytes, got {points.dtype['rgb']}")
     if points.ndim == 1:
         height, width = 1, points.shape[0]
     elif points.ndim == 2:
@@ -101,12 +97,14 @@ def scene_flow_msg(points: np.ndarray, stamp_ns: int, frame_id: str, backend: Ba
     else:
         raise PointCloudFormatError(f"scene flow points: expected [N] or [H, W], got shape {points.shape}")
     big = _bigendian(points[want[0]]) if points.size else False
-    order = ">" if big else "<"
+    order: Literal[">", "<"] = ">" if big else "<"
+    formats: list[np.dtype[Any]] = [np.dtype("f4").newbyteorder(order)] * 6
+    if len(names) == 7:
+        formats.append(np.dtype("u4").newbyteorder(order))
     packed_dtype = np.dtype(
         {
             "names": list(names),
-            "formats": [np.dtype("f4").newbyteorder(order)] * 6
-            + ([np.dtype("u4").newbyteorder(order)] if len(names) == 7 else []),
+            "formats": formats,
             "offsets": [4 * i for i in range(len(names))],
             "itemsize": 4 * len(names),
         }
@@ -149,7 +147,7 @@ def pointcloud2_to_array(msg: Any) -> np.ndarray:
     """
     height, width = int(msg.height), int(msg.width)
     point_step, row_step = int(msg.point_step), int(msg.row_step)
-    order = ">" if msg.is_bigendian else "<"
+    order: Literal[">", "<"] = ">" if msg.is_bigendian else "<"
     names, formats, offsets = [], [], []
     for f in msg.fields:
         dt = int(f.datatype)

@@ -23,6 +23,7 @@ import os
 import re
 from collections.abc import Iterable
 from pathlib import Path
+from typing import TypedDict
 
 import h5py
 import hdf5plugin  # noqa: F401  (Blosc filter for rectify_map.h5 / events.h5)
@@ -94,7 +95,15 @@ def read_disparity(path: Path) -> np.ndarray:
     return raw.astype(np.float32) / np.float32(256.0)
 
 
-def read_cam_to_cam(path: Path) -> dict[str, object]:
+class CamToCam(TypedDict):
+    """`read_cam_to_cam`: K float64 [3, 3] (camRect0), stereo baseline (m), rectified (H, W)."""
+
+    K: np.ndarray
+    baseline_m: float
+    sensor_size: tuple[int, int]
+
+
+def read_cam_to_cam(path: Path) -> CamToCam:
     """K (float64 [3, 3], camRect0), baseline (m, from disparity_to_depth.cams_03 = Q: 1 / |Q[3, 2]|)
     and the rectified resolution (H, W) from a DSEC cam_to_cam.yaml."""
     if not path.is_file():
@@ -173,7 +182,7 @@ class _DsecSequence:
         self.calib = read_cam_to_cam(
             _first_existing(folder, ("calibration/cam_to_cam.yaml", "cam_to_cam.yaml"), "cam_to_cam.yaml")
         )
-        self.sensor_size: tuple[int, int] = self.calib["sensor_size"]  # type: ignore[assignment]
+        self.sensor_size: tuple[int, int] = self.calib["sensor_size"]
         self.events_path = _first_existing(
             folder, ("events/left/events.h5", "events_left/events.h5"), "events.h5"
         )
@@ -301,8 +310,8 @@ class DSEC:
         prev, xy_prev = self._window(seq, t0 - dt, t0)
         curr, xy_curr = self._window(seq, t0, t1)
         depth = mid = mid_valid = None
-        k_mat: np.ndarray = seq.calib["K"]  # type: ignore[assignment]
-        focal_baseline = float(k_mat[0, 0]) * float(seq.calib["baseline_m"])  # type: ignore[arg-type]
+        k_mat = seq.calib["K"]
+        focal_baseline = float(k_mat[0, 0]) * float(seq.calib["baseline_m"])
         if t0 in seq.disp:
             d0 = read_disparity(seq.disp[t0])
             with np.errstate(divide="ignore"):
