@@ -30,7 +30,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -41,6 +41,9 @@ from emotive_core.errors import EmotiveError
 from emotive_core.io_utils import atomic_write
 from emotive_core.metrics import MetricAccumulator
 from emotive_core.scoring import WindowTruth, score_window
+
+if TYPE_CHECKING:
+    from emotive_core.model.emotive import EmotiveNet
 
 __all__ = ["EvalError", "EvalModel", "zero_baseline", "load_model", "evaluate", "write_report", "main",
            "AMPLITUDE_EDGES", "BASELINES"]
@@ -69,7 +72,7 @@ class EvalModel:
     """A model to evaluate: `net` (an `EmotiveNet`) or None for the zero baseline (flow 0, M = 1)."""
 
     name: str
-    net: torch.nn.Module | None
+    net: EmotiveNet | None
     source: str
     iters: int | None = None
     info: dict[str, Any] = field(default_factory=dict)

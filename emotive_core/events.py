@@ -95,8 +95,8 @@ def _check_dtype(events: object) -> np.ndarray:
     for name in _FIELDS:
         if name not in names:
             raise InvalidEventsError(f"events.{name}: field missing (fields are {names}); use make_events()")
-        want = EVENT_DTYPE.fields[name][0]
-        got = events.dtype.fields[name][0]
+        want = EVENT_DTYPE[name]
+        got = events.dtype[name]
         if got != want:
             raise InvalidEventsError(f"events.{name}: dtype {got}, expected {want}")
     return events
@@ -105,7 +105,8 @@ def _check_dtype(events: object) -> np.ndarray:
 def check_sensor_size(sensor_size: object) -> tuple[int, int]:
     """Return `(height, width)` as positive ints or raise InvalidEventsError."""
     try:
-        height, width = (int(v) for v in sensor_size)  # type: ignore[union-attr]
+        # any object may come in: a non-iterable raises TypeError, caught below
+        height, width = (int(v) for v in sensor_size)  # type: ignore[attr-defined]
     except (TypeError, ValueError):
         raise InvalidEventsError(f"sensor_size: expected (height, width), got {sensor_size!r}") from None
     if height <= 0 or width <= 0:

@@ -35,7 +35,7 @@ def _pid_alive(pid: int) -> bool:
 def remove_stale_partials(final: str | os.PathLike[str]) -> list[Path]:
     """Remove `.<name>.<pid>.*.partial` next to `final` whose pid no longer runs; returns them."""
     final = Path(final)
-    removed = []
+    removed: list[Path] = []
     if not final.parent.is_dir():
         return removed
     for p in final.parent.glob(f".{final.name}.*.partial"):

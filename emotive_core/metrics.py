@@ -45,7 +45,7 @@ class MetricInputError(EmotiveError):
 
 def _np(name: str, x: object) -> np.ndarray:
     if hasattr(x, "detach"):  # torch.Tensor, without importing torch here
-        x = x.detach().cpu().numpy()  # type: ignore[union-attr]
+        x = x.detach().cpu().numpy()
     if not isinstance(x, np.ndarray):
         try:
             x = np.asarray(x)

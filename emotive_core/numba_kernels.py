@@ -19,18 +19,32 @@ import threading
 import time
 import warnings
 from collections.abc import Callable
-from typing import Generic, Literal, TypeVar
+from typing import Any, Generic, Literal, ParamSpec, TypeAlias, TypeVar
 
 import numpy as np
 
 from emotive_core.errors import EmotiveError
 
-__all__ = ["BACKENDS", "Backend", "KernelBackendError", "LazyKernels", "jit", "numba_disabled", "readonly"]
+__all__ = [
+    "BACKENDS",
+    "Backend",
+    "KernelBackendError",
+    "KernelInt",
+    "LazyKernels",
+    "jit",
+    "numba_disabled",
+    "readonly",
+]
 
 _log = logging.getLogger(__name__)
 Backend = Literal["auto", "numba", "numpy"]
 BACKENDS: tuple[Backend, ...] = ("auto", "numba", "numpy")
 K = TypeVar("K")
+P = ParamSpec("P")
+R = TypeVar("R")
+#: An integer scalar in a kernel body: a Python int or a numpy integer (both int64 to numba,
+#: which infers the types itself; mypy tells them apart).
+KernelInt: TypeAlias = int | np.integer[Any]
 
 
 class KernelBackendError(EmotiveError):
@@ -42,16 +56,16 @@ def numba_disabled() -> bool:
     return os.environ.get("EMOTIVE_NO_NUMBA", "") not in ("", "0")
 
 
-def jit(fn: Callable[..., object], **options: object) -> Callable[..., object]:
-    """`njit(cache=True, nogil=True, **options)(fn)`; without the on-disk cache where no cache
-    dir is writable. Raises ImportError where numba does not import."""
+def jit(fn: Callable[P, R], *, fastmath: bool | set[str] = False) -> Callable[P, R]:
+    """`njit(cache=True, nogil=True, fastmath=fastmath)(fn)`; without the on-disk cache where no
+    cache dir is writable. Raises ImportError where numba does not import."""
     from numba import njit
 
     try:
-        return njit(cache=True, nogil=True, **options)(fn)  # type: ignore[no-any-return]
+        return njit(cache=True, nogil=True, fastmath=fastmath)(fn)
     except RuntimeError as err:  # numba: "cannot cache function ...: no locator available"
         _log.warning("%s: numba cannot cache (%s); set NUMBA_CACHE_DIR to a writable dir", fn.__module__, err)
-        return njit(cache=False, nogil=True, **options)(fn)  # type: ignore[no-any-return]
+        return njit(cache=False, nogil=True, fastmath=fastmath)(fn)
 
 
 def readonly(a: np.ndarray) -> np.ndarray:

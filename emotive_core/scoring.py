@@ -79,7 +79,7 @@ class WindowScore:
 
 def _array(name: str, x: object, shape: tuple[int, ...] | None = None) -> np.ndarray:
     if hasattr(x, "detach"):  # torch.Tensor, without importing torch here
-        x = x.detach().cpu().numpy()  # type: ignore[union-attr]
+        x = x.detach().cpu().numpy()
     a = np.asarray(x)
     if shape is not None and a.shape != shape:
         raise MetricInputError(f"{name} must have shape {shape}, got {a.shape}")

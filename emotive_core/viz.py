@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
+from typing import TypeAlias
 
 import numpy as np
 from matplotlib import colormaps
@@ -17,6 +18,9 @@ from matplotlib.figure import Figure
 from emotive_core.colour_wheel import flow_to_rgb  # the one flow colour map
 from emotive_core.errors import EmotiveError
 from emotive_core.io_utils import atomic_write
+
+#: A 1-D series of numbers (steps, values, bin edges): a sequence or an array.
+Series: TypeAlias = Sequence[float] | np.ndarray
 
 __all__ = [
     "VizError",
@@ -118,7 +122,7 @@ def save_sample_panel(
     axes[0, c0].set_title("flow: prediction")
     axes[0, c0 + 1].imshow(flow_to_rgb(gt, scale, flow_valid))
     axes[0, c0 + 1].set_title(f"flow: ground truth (wheel {scale:.0f} px)")
-    if has_mid:
+    if pred_mid is not None and gt_mid is not None:  # has_mid
         axes[1, c0].imshow(mid_to_rgb(pred_mid))
         axes[1, c0].set_title("M: prediction")
         axes[1, c0 + 1].imshow(mid_to_rgb(gt_mid, valid=mid_valid))
@@ -134,8 +138,8 @@ def save_sample_panel(
 
 def save_loss_curves(
     path: str | os.PathLike[str],
-    train: Mapping[str, tuple[Sequence[float], Sequence[float]]],
-    panels: Mapping[str, tuple[Sequence[float], Sequence[float]]] | None = None,
+    train: Mapping[str, tuple[Series, Series]],
+    panels: Mapping[str, tuple[Series, Series]] | None = None,
     title: str = "training",
 ) -> None:
     """Loss curves: `train` maps a name to `(steps, values)` (one log-scale panel); `panels` maps a
@@ -167,8 +171,8 @@ def save_loss_curves(
 
 def save_error_vs_amplitude(
     path: str | os.PathLike[str],
-    bin_edges: Sequence[float],
-    curves: Mapping[str, tuple[Sequence[float], Sequence[float]]],
+    bin_edges: Series,
+    curves: Mapping[str, tuple[Series, Series]],
     ylabel: str = "EPE (px)",
     title: str = "error vs motion amplitude",
 ) -> None:

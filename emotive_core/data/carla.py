@@ -30,7 +30,7 @@ LAYOUT_VERSION = 1
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # fixed member dates: same seed -> same file bytes
 
 
-def _write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
+def _write_npz(path: Path, arrays: Mapping[str, np.ndarray | np.generic]) -> None:
     """Compressed .npz (readable by np.load) with fixed member dates, written atomically."""
     with atomic_write(path) as tmp:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
@@ -51,7 +51,7 @@ def _dump_yaml(path: Path, data: object) -> None:
     _write_text(path, yaml.safe_dump(data, sort_keys=False))
 
 
-def labels_to_arrays(lab: SampleLabels) -> dict[str, np.ndarray]:
+def labels_to_arrays(lab: SampleLabels) -> dict[str, np.ndarray | np.generic]:
     """The arrays of one gt/NNNNNN.npz file."""
     taus = sorted(lab.flow_at)
     h, w = lab.flow_valid.shape

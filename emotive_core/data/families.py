@@ -15,7 +15,7 @@ from dataclasses import replace
 import numpy as np
 
 from emotive_core.data.esim import EsimConfig
-from emotive_core.data.layered import generate_layered_sequence, sample_layered_scene
+from emotive_core.data.layered import LayeredScene, generate_layered_sequence, sample_layered_scene
 from emotive_core.data.sensor import SENSOR_SIZES, calibrate_contrast, sample_sensor
 from emotive_core.data.synthetic import (
     SceneConfig,
@@ -82,7 +82,7 @@ def make_sequence(
             scene.render_log, duration * 1e-6, cfg.step_us * 1e-6, sensor.event_rate_evs
         )
         esim = sensor.esim_config(contrast)
-    if fam == "driving":
+    if not isinstance(scene, LayeredScene):  # fam == "driving"
         seq = generate_sequence(cfg, condition, n_samples, s_events, name=name, scene=scene, esim=esim)
     else:
         seq = generate_layered_sequence(cfg, n_samples, s_events, name=name, esim=esim, scene=scene)

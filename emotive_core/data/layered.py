@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -162,7 +163,7 @@ class LayeredScene:
         )
 
     # -- geometry
-    def hits(self, t_s: np.ndarray, dtype: type = np.float64) -> dict[str, np.ndarray]:
+    def hits(self, t_s: np.ndarray, dtype: type[np.floating[Any]] = np.float64) -> dict[str, np.ndarray]:
         """Nearest plane per pixel at times t_s [T] (s): `sid` int64 [T, N] (-1 = none), `depth`
         [T, N] camera z (m; inf where none), `qx`, `qy` [T, N] hit point in the plane's body frame
         (m), `cos` [T, N] |plane normal . ray (x', y', 1)| (camera ray, unnormalised)."""
@@ -378,7 +379,7 @@ def sample_layered_scene(
     big = 4.0 * zb  # covers the view for any rotation under ~75 degrees
     planes = [
         Plane(
-            RigidMotion(rot_base=tilt.as_rotvec(), pos0=(0.0, 0.0, zb)),
+            RigidMotion(rot_base=tilt.as_rotvec(), pos0=_vec((0.0, 0.0, zb))),
             (big, big),
             0,
             zb / config.focal_px * float(rng.uniform(1.0, 4.0)),

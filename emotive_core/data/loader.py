@@ -14,7 +14,7 @@ import dataclasses
 import random
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 import torch
@@ -126,6 +126,10 @@ def crop_sample(sample: Sample, y0: int, x0: int, height: int, width: int) -> Sa
         )
     rows, cols = slice(y0, y0 + height), slice(x0, x0 + width)
 
+    @overload
+    def cut(a: np.ndarray) -> np.ndarray: ...
+    @overload
+    def cut(a: None) -> None: ...
     def cut(a: np.ndarray | None) -> np.ndarray | None:
         return None if a is None else np.ascontiguousarray(a[..., rows, cols])
 
@@ -162,6 +166,10 @@ def flip_sample(sample: Sample, horizontal: bool) -> Sample:
     axis, field_, size = (-1, "x", W) if horizontal else (-2, "y", H)
     comp = 0 if horizontal else 1
 
+    @overload
+    def mirror(a: np.ndarray) -> np.ndarray: ...
+    @overload
+    def mirror(a: None) -> None: ...
     def mirror(a: np.ndarray | None) -> np.ndarray | None:
         return None if a is None else np.ascontiguousarray(np.flip(a, axis=axis))
 
@@ -391,7 +399,7 @@ class ResumableSampler(DistributedSampler):
         )
         self.start = 0
 
-    def set_epoch(self, epoch: int, start: int = 0) -> None:  # type: ignore[override]
+    def set_epoch(self, epoch: int, start: int = 0) -> None:
         """Select epoch `epoch`'s order; skip the first `start` indices of this rank's shard."""
         super().set_epoch(epoch)
         if start < 0 or start > self.num_samples:

@@ -13,12 +13,12 @@ import os
 from pathlib import Path
 
 import numpy as np
-from PIL import Image, UnidentifiedImageError
+from PIL import Image, ImageFile, UnidentifiedImageError
 
 from emotive_core.data.sample import DatasetError
 
 
-def _open(path: Path) -> Image.Image:
+def _open(path: Path) -> ImageFile.ImageFile:
     if not path.is_file():
         raise DatasetError(f"{path}: PNG file not found")
     try:
@@ -30,7 +30,8 @@ def _open(path: Path) -> Image.Image:
 def _decode_with(path: Path, rawmode: str) -> np.ndarray:
     with _open(path) as im:
         tile = im.tile[0]
-        im.tile = [tile._replace(args=rawmode) if hasattr(tile, "_replace") else (*tile[:3], rawmode)]
+        # a plain tuple for a Pillow whose tiles are not yet the `_Tile` named tuple (< 11)
+        im.tile = [tile._replace(args=rawmode) if hasattr(tile, "_replace") else (*tile[:3], rawmode)]  # type: ignore[list-item]
         im.load()
         return np.asarray(im, dtype=np.uint8)
 

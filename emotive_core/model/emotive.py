@@ -298,7 +298,7 @@ class EmotiveNet(nn.Module):
         )
         # rational basis of the lookup offsets, [B, H8, W8, J, N_c] (knots fixed over the refinements)
         rbasis = None
-        if corr_t is not None:
+        if corr_t is not None and blocks is not None:  # both None without the temporal branch
             rbasis = temporal_lookup_basis(
                 knots, weights, blocks, self.degree, cfg.num_anchors, cfg.temporal_offset
             )
@@ -318,7 +318,7 @@ class EmotiveNet(nn.Module):
             end = free[:, -1]  # clamped curve: T(1) = P_Nc
             costs = corr_s(base + end)
             temporal = None
-            if corr_t is not None and rbasis is not None:
+            if corr_t is not None and rbasis is not None and blocks is not None:
                 ctrl = torch.cat([torch.zeros_like(free[:, :1]), free], dim=1)  # [B, N_c, 2, H8, W8]
                 disp = torch.einsum("bhwjn,bnchw->bjchw", rbasis, ctrl)  # lookup offsets, 1/8 px
                 temporal = corr_t(disp, blocks)
@@ -352,7 +352,7 @@ class EmotiveNet(nn.Module):
         pw: int,
         dev: torch.device,
         dt: torch.dtype,
-    ):
+    ) -> tuple[Tensor, Tensor, Tensor, TemporalCorr | None, Tensor | None, Tensor | None]:
         """Knots `[B,H8,W8,m]`, weights `[B,H8,W8,N_c]`, key times `[B,H8,W8,J]`, temporal corr, the 1-based
         sub-block `[B,J,H8,W8]` (long) whose volume each key time looks up, key-time / weight planes."""
         cfg = self.cfg

@@ -129,7 +129,7 @@ class SpatialEncoders(nn.Module):
     def features(self, voxel_prev: Tensor, voxel_curr: Tensor) -> tuple[Tensor, Tensor]:
         """Both windows through the feature encoder in one batch."""
         f = self.fnet(torch.cat([voxel_prev, voxel_curr], dim=0))
-        return f.chunk(2, dim=0)  # type: ignore[return-value]
+        return f.chunk(2, dim=0)
 
     def context(self, voxel_curr: Tensor) -> tuple[Tensor, Tensor]:
         """Initial GRU hidden state and the context features."""

@@ -88,6 +88,7 @@ def prepare_inputs(
         )
         kx, ky = kymo.kx, kymo.ky
         if want_counts:
+            assert kymo.counts_x is not None and kymo.counts_y is not None  # num_subblocks was given
             dens = density_map(kymo.counts_x, kymo.counts_y, 8)
     return ModelInputs(vp, vc, kx, ky, dens, size, t0, dt)
 

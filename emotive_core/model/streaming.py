@@ -28,6 +28,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from emotive_core.model.config import ModelConfig
 from emotive_core.model.emotive import CoarseState
 from emotive_core.model.inference import (
     Emotive,
@@ -115,7 +116,7 @@ class StreamingEmotive:
         self._last: tuple[int, CoarseState] | None = None
 
     @property
-    def cfg(self):  # noqa: ANN201 (ModelConfig; same attribute as Emotive)
+    def cfg(self) -> ModelConfig:  # the same attribute as Emotive's
         return self.model.cfg
 
     @property

@@ -16,7 +16,7 @@ def convex_upsample(x: Tensor, mask: Tensor, factor: int = 8, scale: float | Non
     b, c, h, w = x.shape
     m = torch.softmax(mask.view(b, 9, factor * factor, h, w), dim=1)  # RAFT's [9, f, f] mask layout
     s = float(factor) if scale is None else scale
-    up = F.unfold(s * x, [3, 3], padding=1).view(b, c, 9, 1, h, w)
+    up = F.unfold(s * x, (3, 3), padding=1).view(b, c, 9, 1, h, w)
     # accumulate the 9 neighbours (3.6x faster on CPU than RAFT's broadcast [B, C, 9, f, f, H, W] + sum)
     out = m[:, None, 0] * up[:, :, 0]  # [B, C, f*f, H, W]
     for k in range(1, 9):

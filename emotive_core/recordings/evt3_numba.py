@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from emotive_core.events import EVENT_DTYPE
-from emotive_core.numba_kernels import LazyKernels, jit, readonly
+from emotive_core.numba_kernels import KernelInt, LazyKernels, jit, readonly
 from emotive_core.recordings.evt3_format import (
     ADDR_X,
     ADDR_Y,
@@ -58,11 +58,11 @@ def _decode_py(
     width: int,
     height: int,
     valid: bool,
-    high: int,
-    low: int,
-    y: int,
-    base: int,
-    pol: int,
+    high: KernelInt,
+    low: KernelInt,
+    y: KernelInt,
+    base: KernelInt,
+    pol: KernelInt,
     popcount: np.ndarray,
     flags: np.ndarray,
 ) -> tuple[Any, ...]:
@@ -76,15 +76,15 @@ def _decode_py(
     n = words.size
     # output sizes, bounded: a vector word may emit 12 events (its set bits would cost a table
     # look-up a word, which vectorises worse than these comparisons in 32-bit lanes)
-    n_x = 0  # ADDR_X words
-    n_vec = 0
-    n_tr = 0
+    n_x: KernelInt = 0  # ADDR_X words
+    n_vec: KernelInt = 0
+    n_tr: KernelInt = 0
     for start in range(0, n, _BLOCK):
         bx = np.uint32(0)
         bv = np.uint32(0)
         bt = np.uint32(0)
         for j in range(start, min(n, start + _BLOCK)):
-            c = np.uint32(words[j]) >> np.uint32(12)
+            c: KernelInt = np.uint32(words[j]) >> np.uint32(12)
             bx += np.uint32(c == np.uint32(ADDR_X))
             bv += np.uint32((c == np.uint32(VECT_12)) | (c == np.uint32(VECT_8)))
             bt += np.uint32(c == np.uint32(EXT_TRIGGER))
@@ -96,19 +96,19 @@ def _decode_py(
     triggers = np.empty(n_tr, dtype=TRIGGER_DTYPE)
     nt = 0
     unknown = 0
-    before = 0
+    before: KernelInt = 0
     before_x = 0  # ADDR_X words before the valid time
     wraps = 0
-    first = np.int64(-1)
+    first: KernelInt = np.int64(-1)
     # unsigned word and event indices: no negative-index wrap-around code in the loops
     un = np.uint64(n)
     one = np.uint64(1)
     i = np.uint64(0)
     k = np.uint64(0)
     k_vec = np.uint64(0)  # events from vector words
-    oor = 0  # from vector words; those of ADDR_X words follow from n_x at the end
+    oor: KernelInt = 0  # from vector words; those of ADDR_X words follow from n_x at the end
     seen_high = False
-    t = (high << 12) | low  # the time of the next event; its low 12 bits are the last TIME_LOW
+    t: KernelInt = (high << 12) | low  # the time of the next event; its low 12 bits are the last TIME_LOW
     while i < un:
         if valid:
             hi = high << 12

@@ -34,7 +34,11 @@ def mat_columns(path: Path) -> tuple[dict[str, np.ndarray], str]:
     except (ValueError, TypeError, OSError, NotImplementedError) as err:
         raise RecordingFormatError(f"{path}: not a readable MATLAB v5 file ({err})") from None
 
-    def pick(get: dict[str, object] | np.void, names: tuple[str, ...]) -> dict[str, np.ndarray] | None:
+    def pick(
+        get: dict[str, object] | np.void | np.ndarray, names: tuple[str, ...]
+    ) -> dict[str, np.ndarray] | None:
+        """The columns `names` from a dict of variables or a struct record (np.void; a 0-d
+        structured array reads the same)."""
         keys = set(get.keys()) if isinstance(get, dict) else set(get.dtype.names or ())
         p = "p" if "p" in keys else ("pol" if "pol" in keys else None)
         if p is None or not {"x", "y", "ts"} <= keys:

@@ -22,7 +22,7 @@ from typing import Any, Literal
 import numpy as np
 
 from emotive_core.events import EVENT_DTYPE, InvalidEventsError, prepare_window
-from emotive_core.numba_kernels import LazyKernels, jit, readonly
+from emotive_core.numba_kernels import KernelInt, LazyKernels, jit, readonly
 
 _SPAN_MAX = 2**62  # windows longer than this (us) go the numpy way: no int64 overflow in t - t_start
 
@@ -31,7 +31,11 @@ _SPAN_MAX = 2**62  # windows longer than this (us) go the numpy way: no int64 ov
 # Events are read from the raw bytes of the structured array (x: u2 @ 0, y: u2 @ 2, t: i8 @ 4,
 # p: i1 @ 12, 13 bytes a record): about twice as fast in numba as its record or field access.
 _RECORD = 13
-_LAYOUT_OK = EVENT_DTYPE.itemsize == _RECORD and [EVENT_DTYPE.fields[f][1] for f in "xytp"] == [0, 2, 4, 12]
+_LAYOUT_OK = (
+    EVENT_DTYPE.itemsize == _RECORD
+    and EVENT_DTYPE.fields is not None
+    and [EVENT_DTYPE.fields[f][1] for f in "xytp"] == [0, 2, 4, 12]
+)
 # Events per chunk. A chunk is decoded and checked once into small columns that stay in L1,
 # then each output takes its own tight loop over them: a loop mixing the voxel's cache-missing
 # scatter with the others runs slower than the loops one after the other.
@@ -94,7 +98,7 @@ def _scatter_int_py(
                     vox[pix] += pol[j]
                     continue
                 ts = np.float64(rel[j]) * vscale  # t* in [0, B - 1]
-                b0 = np.int64(ts)
+                b0: KernelInt = np.int64(ts)
                 if b0 > num_bins - 2:
                     b0 = num_bins - 2  # t* = B - 1: bin B - 2 with weight 0, bin B - 1 with 1
                 up = pol[j] * (ts - b0)
@@ -114,7 +118,7 @@ def _scatter_int_py(
         if do_cnt:
             for j in range(m):
                 r = rel[j] * num_subblocks
-                q = np.int64(np.float64(rel[j]) * bscale)  # floor(r / span), up to one off ...
+                q: KernelInt = np.int64(np.float64(rel[j]) * bscale)  # floor(r / span), up to one off ...
                 if q * span > r:
                     q -= 1
                 elif (q + 1) * span <= r:
@@ -197,7 +201,7 @@ def _scatter_xy_py(
                 x0, y0, fx, fy = x0s[j], y0s[j], fxs[j], fys[j]
                 if two:
                     ts = np.float64(rel[j]) * vscale
-                    b0 = np.int64(ts)
+                    b0: KernelInt = np.int64(ts)
                     if b0 > num_bins - 2:
                         b0 = num_bins - 2
                     w_up = pol[j] * (ts - b0)
@@ -244,7 +248,7 @@ def _scatter_xy_py(
             for j in range(m):
                 x0, y0, fx, fy = x0s[j], y0s[j], fxs[j], fys[j]
                 r = rel[j] * num_subblocks
-                q = np.int64(np.float64(rel[j]) * bscale)
+                q: KernelInt = np.int64(np.float64(rel[j]) * bscale)
                 if q * span > r:
                     q -= 1
                 elif (q + 1) * span <= r:

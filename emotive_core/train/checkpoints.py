@@ -5,20 +5,22 @@ at the end, `model.pt` (weights + model config, for inference); both load with
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
-from torch import nn
 
 from emotive_core.errors import EmotiveError
 from emotive_core.train.config import TrainConfig, TrainError
 from emotive_core.train.distributed import unwrap
 
+if TYPE_CHECKING:
+    from emotive_core.train.distributed import TrainModel
+
 CHECKPOINT = "checkpoint_last.pt"
 MODEL_FILE = "model.pt"
 
 
-def save_checkpoints(out: Path, model: nn.Module, cfg: TrainConfig, opt: torch.optim.Optimizer,
+def save_checkpoints(out: Path, model: TrainModel, cfg: TrainConfig, opt: torch.optim.Optimizer,
                      sched: torch.optim.lr_scheduler.LRScheduler, step: int, elapsed_s: float, final: bool,
                      train_size: tuple[int, int] | None = None) -> Path:
     """`checkpoint_last.pt` (weights + resume state) and, when `final`, `model.pt` (weights only),

@@ -13,7 +13,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 
@@ -62,7 +62,7 @@ class OptimConfig:
     eps: float = 1e-8  # RAFT
     betas: tuple[float, float] = (0.9, 0.999)
     pct_start: float = 0.05  # RAFT
-    anneal_strategy: str = "linear"  # RAFT
+    anneal_strategy: Literal["linear", "cos"] = "linear"  # RAFT
     div_factor: float = 25.0  # torch default: initial lr = lr / 25
     final_div_factor: float = 1e4  # torch default
     clip_grad_norm: float = 1.0  # RAFT; <= 0 disables clipping

@@ -6,12 +6,19 @@ from __future__ import annotations
 import datetime
 import os
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, TypeAlias, cast
 
 import torch
 import torch.distributed as dist
 from torch import nn
 
 from emotive_core.train.config import TrainError
+
+if TYPE_CHECKING:
+    from emotive_core.model.emotive import EmotiveNet
+
+    #: what `train` trains: the network, wrapped by DDP when distributed
+    TrainModel: TypeAlias = EmotiveNet | nn.parallel.DistributedDataParallel
 
 
 @dataclass
@@ -68,6 +75,8 @@ def any_rank(flag: bool, env: DistEnv) -> bool:
     return bool(t.item() > 0)
 
 
-def unwrap(model: nn.Module) -> nn.Module:
+def unwrap(model: TrainModel) -> EmotiveNet:
     """The network inside a `DistributedDataParallel` wrapper (or `model` itself)."""
-    return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
+    if isinstance(model, nn.parallel.DistributedDataParallel):
+        return cast("EmotiveNet", model.module)  # DDP types it as any nn.Module; train() wraps an EmotiveNet
+    return model

@@ -8,11 +8,14 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from emotive_core.io_utils import atomic_write
+
+if TYPE_CHECKING:  # viz (matplotlib) is imported when the curves are drawn
+    from emotive_core.viz import Series
 
 
 def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
@@ -71,7 +74,7 @@ def write_logs(out: Path, train_rows: list[dict[str, Any]], val_rows: list[dict[
         tmp.write_text(json.dumps({**summary, "validation": val_rows}, indent=2, default=float))
     if train_rows:
         steps = np.array([r["step"] for r in train_rows])
-        curves: dict[str, tuple[Sequence[float], Sequence[float]]] = {}
+        curves: dict[str, tuple[Series, Series]] = {}
         loss = np.array([r["loss"] for r in train_rows], dtype=np.float64)
         curves["loss"] = (steps, loss)
         if smooth > 1 and loss.size > smooth:
@@ -85,7 +88,7 @@ def write_logs(out: Path, train_rows: list[dict[str, Any]], val_rows: list[dict[
         if "loss_temporal" in train_rows[-1]:
             lam = float(lambda_t)
             curves["lambda_t * L_t"] = (steps, _smooth(lam * column("loss_temporal"), smooth))
-        panels: dict[str, tuple[Sequence[float], Sequence[float]]] = {}
+        panels: dict[str, tuple[Series, Series]] = {}
         if "loss_epe" in train_rows[-1]:
             panels[f"training EPE (px, mean of {smooth})"] = (steps, _smooth(column("loss_epe"), smooth))
         for k, label in (("epe", "validation EPE (px)"), ("log_mid", "validation log-mid")):

@@ -14,7 +14,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 import torch.distributed as dist
@@ -39,6 +39,9 @@ from emotive_core.train.interrupt import catch_sigint
 from emotive_core.train.logs import read_log, write_logs
 from emotive_core.train.step import build_optimizer, compute_loss, split_batch
 from emotive_core.train.validation import val_subset, validate
+
+if TYPE_CHECKING:
+    from emotive_core.train.distributed import TrainModel
 
 
 def _open_split(root: str | os.PathLike[str], split: str) -> Any:
@@ -145,7 +148,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
     from emotive_core.model.emotive import EmotiveNet
 
     seed_everything(seed)
-    model: nn.Module = EmotiveNet(cfg.model).to(env.device)
+    model: TrainModel = EmotiveNet(cfg.model).to(env.device)
     opt, sched = build_optimizer(model, cfg.optim)
     step, elapsed_before = 0, 0.0
     if state is None and init_weights is not None:

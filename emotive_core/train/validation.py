@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-from torch import nn
 
 from emotive_core.data.loader import SampleDataset, collate_items
 from emotive_core.train.distributed import unwrap as _unwrap
+
+if TYPE_CHECKING:
+    from emotive_core.train.distributed import TrainModel
 from emotive_core.train.step import split_batch
 
 
@@ -25,7 +27,7 @@ def val_subset(dataset: Any, n: int) -> list[int]:
 
 
 @torch.no_grad()
-def validate(model: nn.Module, dataset: SampleDataset, indices: Sequence[int], device: torch.device,
+def validate(model: TrainModel, dataset: SampleDataset, indices: Sequence[int], device: torch.device,
              iters: int | None = None) -> dict[str, float]:
     """EPE / Fl (flow_valid) and log-mid (Expansion's |ln M_gt| < ln 2 rule) over `indices`, one
     sample at a time (full sensor size)."""

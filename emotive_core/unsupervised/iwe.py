@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -64,6 +65,7 @@ def gaussian_blur(img: Tensor, sigma: float) -> Tensor:
     h, w = img.shape[-2:]
     # separable, as weighted sums of shifted copies: far faster on CPU than a 1-channel conv2d
     x = F.pad(img, (r, r))
-    x = sum(g[i] * x[..., i : i + w] for i in range(2 * r + 1))
+    # sums of 2 r + 1 >= 3 tensors: Tensors (sum's start 0 makes mypy add a Literal[0])
+    x = cast(Tensor, sum(g[i] * x[..., i : i + w] for i in range(2 * r + 1)))
     x = F.pad(x, (0, 0, r, r))
-    return sum(g[i] * x[..., i : i + h, :] for i in range(2 * r + 1))
+    return cast(Tensor, sum(g[i] * x[..., i : i + h, :] for i in range(2 * r + 1)))
