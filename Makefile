@@ -32,8 +32,10 @@ test: setup
 demo: setup
 	$(PY) -m emotive_ros.demo --out $(OUT)
 
+# ruff, then mypy (mypy.ini: the packages and rules; its incremental cache is .mypy_cache/)
 lint: setup
 	$(VENV)/bin/ruff check .
+	$(PY) -m mypy --python-executable $(PY)
 
 bench: setup
 	@for b in bench/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
