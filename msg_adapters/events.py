@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
-from typing import Literal, overload
+from typing import Any, Literal, overload
 
 import numpy as np
 
@@ -40,6 +40,10 @@ from emotive_core.recordings.evt3_words import Evt3DecodeResult, Evt3State, deco
 from msg_adapters.legacy import decode_legacy
 from msg_adapters.libcaer import decode_libcaer
 from msg_adapters.mono import decode_mono
+
+#: An event message (EventPacket or a legacy EventArray) or its stamp, as rclpy or rosbags
+#: builds it: classes without annotations, read by attribute.
+RosMsg = Any
 
 __all__ = [
     "SUPPORTED_ENCODINGS",
@@ -115,24 +119,24 @@ class DecoderStats:
         return ", ".join(parts) if parts else "nothing decoded"
 
 
-def stamp_to_ns(stamp: object) -> int:
+def stamp_to_ns(stamp: RosMsg) -> int:
     """builtin_interfaces/Time (`sec`, `nanosec`) -> int nanoseconds."""
     try:
-        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)  # type: ignore[attr-defined]
+        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
     except AttributeError:
         raise EventMessageError(
             f"header.stamp: expected sec and nanosec, got {type(stamp).__name__}"
         ) from None
 
 
-def _is_packet(msg: object) -> bool:
+def _is_packet(msg: RosMsg) -> bool:
     return all(hasattr(msg, f) for f in ("encoding", "events", "time_base", "width", "height"))
 
 
-def _is_legacy(msg: object) -> bool:
+def _is_legacy(msg: RosMsg) -> bool:
     if not all(hasattr(msg, f) for f in ("events", "width", "height")) or hasattr(msg, "encoding"):
         return False
-    ev = msg.events  # type: ignore[attr-defined]
+    ev = msg.events
     return isinstance(ev, Sequence) and not isinstance(ev, bytes | bytearray | str)
 
 
@@ -163,8 +167,8 @@ class PacketDecoder:
         """(height, width) in pixels from the messages; None before the first one."""
         return self._size
 
-    def _check_size(self, msg: object) -> tuple[int, int]:
-        height, width = int(msg.height), int(msg.width)  # type: ignore[attr-defined]
+    def _check_size(self, msg: RosMsg) -> tuple[int, int]:
+        height, width = int(msg.height), int(msg.width)
         if height <= 0 or width <= 0:
             raise SensorSizeError(
                 f"event message: sensor size height={height} width={width} must be positive"
@@ -183,7 +187,7 @@ class PacketDecoder:
             )
         self.encoding = kind
 
-    def decode(self, msg: object) -> np.ndarray:
+    def decode(self, msg: RosMsg) -> np.ndarray:
         """Decode one message to `EVENT_DTYPE` events [N] (t in us, inside the sensor)."""
         if _is_packet(msg):
             return self._decode_packet(msg)
@@ -195,9 +199,9 @@ class PacketDecoder:
             "dvs_msgs / prophesee_event_msgs EventArray (events list)"
         )
 
-    def _decode_packet(self, msg: object) -> np.ndarray:
+    def _decode_packet(self, msg: RosMsg) -> np.ndarray:
         self._count_seq(msg)  # first: a packet rejected below is not also counted as a seq gap
-        encoding = str(msg.encoding)  # type: ignore[attr-defined]
+        encoding = str(msg.encoding)
         if encoding not in SUPPORTED_ENCODINGS:
             raise UnsupportedEncodingError(
                 f"EventPacket.encoding {encoding!r} is not supported "
@@ -209,13 +213,13 @@ class PacketDecoder:
             )
         self._check_kind(encoding)
         height, width = self._check_size(msg)
-        stamp_ns = stamp_to_ns(msg.header.stamp)  # type: ignore[attr-defined]
-        time_base = int(msg.time_base)  # type: ignore[attr-defined]
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        time_base = int(msg.time_base)
         st = self.stats
         st.packets += 1
         try:
             if encoding == "evt3":
-                res = decode_evt3(msg.events, self._evt3, width=width, height=height)  # type: ignore[attr-defined]
+                res = decode_evt3(msg.events, self._evt3, width=width, height=height)
                 became_valid = res.state.has_valid_time and not self._evt3.has_valid_time
                 if res.wraps:
                     wraps = self._check_evt3_wraps(res, self._evt3.high >> 12, stamp_ns)
@@ -234,14 +238,14 @@ class PacketDecoder:
                 st.dropped += res.out_of_range + res.unknown_words + res.before_valid_time
                 events = res.events
             elif encoding == "mono":
-                mres = decode_mono(msg.events, time_base, width=width, height=height)  # type: ignore[attr-defined]
+                mres = decode_mono(msg.events, time_base, width=width, height=height)
                 if self._ros_offset_ns is None:
                     self._ros_offset_ns = stamp_ns - time_base
                 st.out_of_range += mres.out_of_range
                 st.dropped += mres.out_of_range
                 events = mres.events
             else:
-                lres = decode_libcaer(msg.events, time_base, width=width, height=height)  # type: ignore[attr-defined]
+                lres = decode_libcaer(msg.events, time_base, width=width, height=height)
                 if self._ros_offset_ns is None:
                     self._ros_offset_ns = time_base % 1000
                 st.out_of_range += lres.out_of_range
@@ -294,10 +298,10 @@ class PacketDecoder:
         if abs(t_us * 1000 + old - stamp_ns) < abs(t_us * 1000 + self._ros_offset_ns - stamp_ns):
             self._ros_offset_ns = old
 
-    def _decode_legacy(self, msg: object) -> np.ndarray:
+    def _decode_legacy(self, msg: RosMsg) -> np.ndarray:
         self._check_kind("legacy")
         height, width = self._check_size(msg)
-        res = decode_legacy(msg.events, width=width, height=height)  # type: ignore[attr-defined]
+        res = decode_legacy(msg.events, width=width, height=height)
         if self._ros_offset_ns is None:
             self._ros_offset_ns = 0
         st = self.stats
@@ -307,7 +311,7 @@ class PacketDecoder:
         st.events += res.events.size
         return res.events
 
-    def _count_seq(self, msg: object) -> None:
+    def _count_seq(self, msg: RosMsg) -> None:
         if not hasattr(msg, "seq"):
             return
         seq = int(msg.seq)
@@ -334,7 +338,7 @@ class PacketDecoder:
         return int(t_us) * 1000 + self._ros_offset_ns
 
 
-def decode_packet(msg: object, decoder: PacketDecoder | None = None) -> tuple[np.ndarray, PacketDecoder]:
+def decode_packet(msg: RosMsg, decoder: PacketDecoder | None = None) -> tuple[np.ndarray, PacketDecoder]:
     """Functional form: decode `msg` with `decoder` (a new one when None); returns (events, decoder)."""
     dec = decoder if decoder is not None else PacketDecoder()
     return dec.decode(msg), dec

@@ -319,6 +319,7 @@ def _data_bytes(data: object) -> np.ndarray:
         return data.reshape(-1).view(np.uint8)
     if isinstance(data, list):
         return np.asarray(data, dtype=np.uint8)
+    # a message's uint8[] field: bytes / array('B') / memoryview (the stubs take no `object`)
     return np.frombuffer(data, dtype=np.uint8)  # type: ignore[call-overload]
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -33,19 +34,20 @@ class LegacyDecodeResult:
     out_of_range: int = 0
 
 
-def decode_legacy(event_list: Sequence[object], *, width: int, height: int) -> LegacyDecodeResult:
-    """Decode a list of `Event` messages to events with `x < width`, `y < height`."""
+def decode_legacy(event_list: Sequence[Any], *, width: int, height: int) -> LegacyDecodeResult:
+    """Decode a list of `Event` messages (rclpy or rosbags classes, untyped: read by attribute)
+    to events with `x < width`, `y < height`."""
     if width <= 0 or height <= 0:
         raise LegacyFormatError(
             f"legacy EventArray: sensor size must be positive, got width={width} height={height}"
         )
     n = len(event_list)
     try:
-        x = np.fromiter((e.x for e in event_list), dtype=np.int64, count=n)  # type: ignore[attr-defined]
-        y = np.fromiter((e.y for e in event_list), dtype=np.int64, count=n)  # type: ignore[attr-defined]
-        sec = np.fromiter((e.ts.sec for e in event_list), dtype=np.int64, count=n)  # type: ignore[attr-defined]
-        nsec = np.fromiter((e.ts.nanosec for e in event_list), dtype=np.int64, count=n)  # type: ignore[attr-defined]
-        pol = np.fromiter((bool(e.polarity) for e in event_list), dtype=np.int8, count=n)  # type: ignore[attr-defined]
+        x = np.fromiter((e.x for e in event_list), dtype=np.int64, count=n)
+        y = np.fromiter((e.y for e in event_list), dtype=np.int64, count=n)
+        sec = np.fromiter((e.ts.sec for e in event_list), dtype=np.int64, count=n)
+        nsec = np.fromiter((e.ts.nanosec for e in event_list), dtype=np.int64, count=n)
+        pol = np.fromiter((bool(e.polarity) for e in event_list), dtype=np.int8, count=n)
     except AttributeError as err:
         raise LegacyFormatError(
             f"legacy EventArray: an event lacks a field ({err}); expected x, y, ts, polarity"

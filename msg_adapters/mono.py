@@ -45,6 +45,7 @@ def as_bytes(buf: object, what: str = "payload") -> np.ndarray:
             raise MonoFormatError(f"{what}: a list payload must hold integers 0..255")
         return raw.astype(np.uint8)
     try:
+        # any payload object may come in: a non-buffer raises TypeError, caught below
         return np.frombuffer(buf, dtype=np.uint8)  # type: ignore[call-overload]
     except TypeError:
         raise MonoFormatError(f"{what}: unsupported payload type {type(buf).__name__}") from None

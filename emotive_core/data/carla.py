@@ -21,7 +21,7 @@ import numpy as np
 import yaml
 
 from emotive_core.data.h5events import EventsH5, write_events_h5
-from emotive_core.data.sample import DatasetError, Sample
+from emotive_core.data.sample import DatasetError, Sample, WindowLabels
 from emotive_core.data.synthetic import SampleLabels, SyntheticSequence
 from emotive_core.io_utils import atomic_write
 
@@ -186,7 +186,7 @@ def read_timestamps(path: Path) -> np.ndarray:
     return ts
 
 
-def read_labels(path: Path, shape: tuple[int, int]) -> dict[str, object]:
+def read_labels(path: Path, shape: tuple[int, int]) -> WindowLabels:
     """The labels of one gt/NNNNNN.npz, checked against the sensor shape (H, W)."""
     if not path.is_file():
         raise DatasetError(f"{path}: label file not found")
@@ -319,5 +319,5 @@ class CarlaEvent3D:
             condition=seq.condition,
             sequence=name,
             index=k,
-            **labels,  # type: ignore[arg-type]
+            **labels,
         ).check()

@@ -25,6 +25,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from emotive_core.data.esim import EsimConfig
+from emotive_core.data.sample import WindowLabels
 from emotive_core.data.synthetic import (
     NEAR_M,
     Condition,
@@ -241,7 +242,7 @@ class LayeredScene:
         xc = (xw - cc[0]) @ rc[0]  # R_c^T (X - C), row form
         return xc[:, 0], xc[:, 1], xc[:, 2]
 
-    def ground_truth(self, t0_us: int) -> dict[str, object]:
+    def ground_truth(self, t0_us: int) -> WindowLabels:
         """Exact labels for the window [t0, t0 + window) (see Sample for names, shapes, units)."""
         cfg = self.config
         t0, dt = t0_us * 1e-6, cfg.window_us * 1e-6

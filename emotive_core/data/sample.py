@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TypedDict
 
 import numpy as np
 
@@ -22,6 +23,19 @@ def _check_map(name: str, arr: object, shape: tuple[int, ...], kind: str) -> np.
     if arr.dtype.kind != kind:
         raise DatasetError(f"Sample.{name}: expected dtype kind '{kind}', got {arr.dtype}")
     return arr
+
+
+class WindowLabels(TypedDict):
+    """The labels of one window, named, shaped and in the units of `Sample`'s fields: what a
+    synthetic scene computes and a CarlaEvent3D label file holds (all of them)."""
+
+    flow: np.ndarray
+    flow_valid: np.ndarray
+    flow_at: dict[float, tuple[np.ndarray, np.ndarray]]
+    mid: np.ndarray
+    mid_valid: np.ndarray
+    depth: np.ndarray
+    instance: np.ndarray
 
 
 @dataclass

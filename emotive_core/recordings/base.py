@@ -64,6 +64,7 @@ def parse_sensor_size(text: str) -> tuple[int, int]:
 def check_size(sensor_size: object, what: str) -> tuple[int, int]:
     """A (height, width) pair of positive ints, or RecordingFormatError naming `what`."""
     try:
+        # any object may come in: a non-iterable raises TypeError, caught below
         h, w = (int(v) for v in sensor_size)  # type: ignore[attr-defined]
     except (TypeError, ValueError):
         raise RecordingFormatError(

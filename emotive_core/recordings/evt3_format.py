@@ -96,6 +96,7 @@ def as_words(buf: object) -> np.ndarray:
         raw = raw.astype(np.uint8)
     else:
         try:
+            # any payload object may come in: a non-buffer raises TypeError, caught below
             raw = np.frombuffer(buf, dtype=np.uint8)  # type: ignore[call-overload]
         except TypeError:
             raise Evt3FormatError(f"evt3 buffer: unsupported payload type {type(buf).__name__}") from None

@@ -55,6 +55,7 @@ class Aedat4Recording(Recording):
             raise MissingSensorSizeError(
                 f"{path}: the AEDAT 4 stream has no resolution; give --sensor-size HxW"
             )
+        # not both None: the MissingSensorSizeError above
         super().__init__(path, sensor_size or size)  # type: ignore[arg-type]
 
     def _parts(self) -> Iterator[np.ndarray]:
@@ -102,6 +103,7 @@ class Aedat2Recording(Recording):
             raise MissingSensorSizeError(
                 f"{path}: the AEDAT 2 header names no known sensor; give --sensor-size HxW"
             )
+        # not both None: the MissingSensorSizeError above
         super().__init__(path, sensor_size or size)  # type: ignore[arg-type]
         n = path.stat().st_size - self._offset
         if n % 8:

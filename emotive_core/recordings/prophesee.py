@@ -202,6 +202,7 @@ class DatRecording(Recording):
             raise MissingSensorSizeError(
                 f"{path}: the DAT header has no '% Height' / '% Width'; give --sensor-size HxW"
             )
+        # not both None: the MissingSensorSizeError above
         super().__init__(path, sensor_size or size)  # type: ignore[arg-type]
         with open(path, "rb") as f:
             f.seek(offset)

@@ -12,6 +12,7 @@ from collections.abc import Callable
 import numpy as np
 
 from emotive_core.data.labels import occluded_at_end, surface_edges
+from emotive_core.data.sample import WindowLabels
 from emotive_core.data.synthetic.config import SceneConfig
 
 #: tau -> (flow float32 [2, H, W] px, where it is defined bool [H, W], camera z [N] m at t0 + tau window)
@@ -33,7 +34,7 @@ def window_labels(
     sid: np.ndarray,
     sid_end: np.ndarray,
     instance: np.ndarray,
-) -> dict[str, object]:
+) -> WindowLabels:
     """Labels `flow`, `flow_valid`, `flow_at` (config.taus), `mid`, `mid_valid`, `depth`, `instance`.
 
     depth [N]: camera z (m) at t0 of the point seen at each pixel; sid, sid_end int [N]: the surface

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from emotive_core.data.sample import WindowLabels
 from emotive_core.data.synthetic.atlas import TextureAtlas
 from emotive_core.data.synthetic.camera import NEAR_M, PixelRays
 from emotive_core.data.synthetic.conditions import Condition
@@ -173,7 +174,7 @@ class Scene:
         rel = p_world - c[0].reshape((3,) + (1,) * (p_world.ndim - 1))
         return np.stack([cs * rel[X] - sn * rel[Z], rel[Y], sn * rel[X] + cs * rel[Z]])
 
-    def ground_truth(self, t0_us: int) -> dict[str, object]:
+    def ground_truth(self, t0_us: int) -> WindowLabels:
         """Exact labels for the window [t0, t0 + window) (see Sample for names, shapes, units)."""
         t0, dt = t0_us * 1e-6, self.config.window_us * 1e-6
         sid, lam, p, _ = self.intersect(np.array([t0]))

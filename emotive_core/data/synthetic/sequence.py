@@ -12,7 +12,7 @@ from typing import Protocol
 import numpy as np
 
 from emotive_core.data.esim import EsimConfig
-from emotive_core.data.sample import Sample
+from emotive_core.data.sample import Sample, WindowLabels
 from emotive_core.data.synthetic.conditions import get_condition
 from emotive_core.data.synthetic.config import SceneConfig, SyntheticError
 from emotive_core.data.synthetic.sampling import sample_scene
@@ -80,7 +80,7 @@ class SyntheticSequence:
 class LabelledScene(RenderableScene, Protocol):
     """A scene that also labels its windows (a driving `Scene` or a `LayeredScene`)."""
 
-    def ground_truth(self, t0_us: int) -> dict[str, object]:
+    def ground_truth(self, t0_us: int) -> WindowLabels:
         """Exact labels for the window [t0, t0 + window) (see Sample for names, shapes, units)."""
         ...
 
@@ -107,7 +107,7 @@ def labelled_sequence(
     labels = []
     for i in range(n_samples):
         t0 = (i + 1) * config.window_us
-        labels.append(SampleLabels(t_start_us=t0, **scene.ground_truth(t0)))  # type: ignore[arg-type]
+        labels.append(SampleLabels(t_start_us=t0, **scene.ground_truth(t0)))
     return SyntheticSequence(
         name=name,
         condition=condition,
