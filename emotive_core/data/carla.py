@@ -21,7 +21,7 @@ import numpy as np
 import yaml
 
 from emotive_core.data.h5events import EventsH5, write_events_h5
-from emotive_core.data.sample import DatasetError, Sample
+from emotive_core.data.sample import DatasetError, Sample, WindowLabels
 from emotive_core.data.synthetic import SampleLabels, SyntheticSequence
 from emotive_core.io_utils import atomic_write
 
@@ -30,7 +30,7 @@ LAYOUT_VERSION = 1
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # fixed member dates: same seed -> same file bytes
 
 
-def _write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
+def _write_npz(path: Path, arrays: Mapping[str, np.ndarray | np.generic]) -> None:
     """Compressed .npz (readable by np.load) with fixed member dates, written atomically."""
     with atomic_write(path) as tmp:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
@@ -51,7 +51,7 @@ def _dump_yaml(path: Path, data: object) -> None:
     _write_text(path, yaml.safe_dump(data, sort_keys=False))
 
 
-def labels_to_arrays(lab: SampleLabels) -> dict[str, np.ndarray]:
+def labels_to_arrays(lab: SampleLabels) -> dict[str, np.ndarray | np.generic]:
     """The arrays of one gt/NNNNNN.npz file."""
     taus = sorted(lab.flow_at)
     h, w = lab.flow_valid.shape
@@ -186,7 +186,7 @@ def read_timestamps(path: Path) -> np.ndarray:
     return ts
 
 
-def read_labels(path: Path, shape: tuple[int, int]) -> dict[str, object]:
+def read_labels(path: Path, shape: tuple[int, int]) -> WindowLabels:
     """The labels of one gt/NNNNNN.npz, checked against the sensor shape (H, W)."""
     if not path.is_file():
         raise DatasetError(f"{path}: label file not found")
@@ -319,5 +319,5 @@ class CarlaEvent3D:
             condition=seq.condition,
             sequence=name,
             index=k,
-            **labels,  # type: ignore[arg-type]
+            **labels,
         ).check()

@@ -19,11 +19,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from emotive_core.data.esim import EsimConfig
+from emotive_core.data.sample import WindowLabels
 from emotive_core.data.synthetic import (
     NEAR_M,
     Condition,
@@ -162,7 +164,7 @@ class LayeredScene:
         )
 
     # -- geometry
-    def hits(self, t_s: np.ndarray, dtype: type = np.float64) -> dict[str, np.ndarray]:
+    def hits(self, t_s: np.ndarray, dtype: type[np.floating[Any]] = np.float64) -> dict[str, np.ndarray]:
         """Nearest plane per pixel at times t_s [T] (s): `sid` int64 [T, N] (-1 = none), `depth`
         [T, N] camera z (m; inf where none), `qx`, `qy` [T, N] hit point in the plane's body frame
         (m), `cos` [T, N] |plane normal . ray (x', y', 1)| (camera ray, unnormalised)."""
@@ -240,7 +242,7 @@ class LayeredScene:
         xc = (xw - cc[0]) @ rc[0]  # R_c^T (X - C), row form
         return xc[:, 0], xc[:, 1], xc[:, 2]
 
-    def ground_truth(self, t0_us: int) -> dict[str, object]:
+    def ground_truth(self, t0_us: int) -> WindowLabels:
         """Exact labels for the window [t0, t0 + window) (see Sample for names, shapes, units)."""
         cfg = self.config
         t0, dt = t0_us * 1e-6, cfg.window_us * 1e-6
@@ -378,7 +380,7 @@ def sample_layered_scene(
     big = 4.0 * zb  # covers the view for any rotation under ~75 degrees
     planes = [
         Plane(
-            RigidMotion(rot_base=tilt.as_rotvec(), pos0=(0.0, 0.0, zb)),
+            RigidMotion(rot_base=tilt.as_rotvec(), pos0=_vec((0.0, 0.0, zb))),
             (big, big),
             0,
             zb / config.focal_px * float(rng.uniform(1.0, 4.0)),
