@@ -43,6 +43,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from emotive_core.events import EVENT_DTYPE  # noqa: E402
+from emotive_core.predictor import WindowPredictor  # noqa: E402
 
 H, W = 480, 640
 WINDOW_MS = 100
@@ -109,9 +110,12 @@ def _harness(conn, rate: float, seconds: float, skip: tuple[str, ...]) -> None:
     import rclpy
     from event_camera_msgs.msg import EventPacket
     from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import Image, PointCloud2
+    from sensor_msgs.msg import Image
 
-    from emotive_ros.node import EVENT_QOS, OUTPUT_QOS, OUTPUT_TOPICS
+    from emotive_ros.bag_play import rclpy_class
+    from emotive_ros.node import EVENT_QOS
+    from emotive_ros.output_publishers import OUTPUT_QOS
+    from emotive_stream.outputs import OUTPUTS
     from msg_adapters.images import header
 
     packets = synth_packets(rate, seconds)
@@ -124,9 +128,9 @@ def _harness(conn, rate: float, seconds: float, skip: tuple[str, ...]) -> None:
         arrivals[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = time.monotonic()
 
     subs = [helper.create_subscription(Image, "/event_camera/emotive_node/flow", on_flow, OUTPUT_QOS)]
-    for name in OUTPUT_TOPICS:  # every output subscribed but `skip`
+    for name, output in OUTPUTS.items():  # every output subscribed but `skip`
         if name != "flow" and name not in skip:
-            cls = PointCloud2 if name == "scene_flow" else Image
+            cls = rclpy_class(output.msg_type)
             subs.append(
                 helper.create_subscription(
                     cls, f"/event_camera/emotive_node/{name}", lambda m: None, OUTPUT_QOS
@@ -207,7 +211,8 @@ def run_node(
     if not conn.poll(120):
         raise RuntimeError("bench harness did not match the node within 120 s")
     conn.recv()  # "ready"
-    node_tids = [t for t in (spinner.native_id, node._worker.native_id, node._decoder_thread.native_id) if t]
+    threads = (spinner, node.worker.thread, node.intake.thread)  # executor, worker, decode
+    node_tids = [t.native_id for t in threads if t.native_id]
     cpu0 = {t: _thread_cpu_s(t) for t in node_tids}
     start = time.monotonic()
     conn.send("go")
@@ -288,7 +293,7 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(2)  # the default model rows: the node's own default (num_threads 0 = per core)
 
-    from emotive_stream.pipeline import MeanDisplacementPredictor, load_predictor
+    from emotive_stream.predictors import MeanDisplacementPredictor, load_predictor
 
     rt = realtime_params()
     rows = {
@@ -355,7 +360,7 @@ def main() -> None:
     )
 
 
-class _WithIters:
+class _WithIters(WindowPredictor):
     """predict() with a fixed iteration count and input scale (as the node passes them)."""
 
     def __init__(self, predictor, iters: int | None, input_scale: float = 1.0) -> None:

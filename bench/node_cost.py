@@ -32,7 +32,8 @@ def main() -> None:
     args = ap.parse_args()
     from event_camera_msgs.msg import EventPacket
 
-    from emotive_stream.pipeline import MeanDisplacementPredictor, Pipeline, PipelineConfig
+    from emotive_stream.pipeline import Pipeline, PipelineConfig
+    from emotive_stream.predictors import MeanDisplacementPredictor
     from msg_adapters import images, pointcloud
     from msg_adapters.images import header
 

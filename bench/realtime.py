@@ -25,7 +25,7 @@ import yaml
 
 from emotive_core.data.synthetic import SceneConfig, generate_sequence
 from emotive_core.metrics import epe, log_mid, mid_valid_mask
-from emotive_stream.pipeline import load_predictor
+from emotive_stream.predictors import load_predictor
 
 REALTIME = Path(__file__).resolve().parents[1] / "config" / "emotive_node_realtime.yaml"
 

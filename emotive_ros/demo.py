@@ -126,7 +126,7 @@ def _evaluate(
 ) -> Any:
     """The node's outputs scored against the input bag's GT (`GtEvaluator`, pairs kept for figures)."""
     from emotive_ros.bag_convert import gt_topics
-    from emotive_ros.bag_process import GtEvaluator
+    from emotive_stream.gt_matching import GtEvaluator
     from msg_adapters import images
     from msg_adapters.bags import iter_messages, open_bag
     from msg_adapters.events import stamp_to_ns
@@ -310,8 +310,8 @@ def run_demo(
     from rclpy.node import Node
 
     from emotive_ros.bag_convert import ConvertOptions, convert_carla
-    from emotive_ros.bag_process import metrics_markdown, write_report
     from emotive_ros.bag_record import record
+    from emotive_stream.report import metrics_markdown, write_report
 
     t_start = time.monotonic()
     deadline = t_start + timeout_s

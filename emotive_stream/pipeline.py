@@ -5,49 +5,51 @@ same order give the same outputs (stamps included): every decision (windowing, e
 windows, the output-rate limit) is taken in sensor time, never in wall-clock time.
 
     pipe = Pipeline(predictor, PipelineConfig(window_us=100_000))
-    for msg in packets:                  # EventPacket / EventArray (rclpy or rosbags)
-        for job in pipe.feed(msg):       # cheap: decode + window
+    for msg in messages:                 # rclpy or rosbags messages, in arrival order
+        pipe.set_camera_info(msg)        # CameraInfo: intrinsics for the scene flow
+        pipe.set_depth_image(msg)        # Image 32FC1 (m) / 16UC1 (mm): metric scene flow
+        for job in pipe.feed(msg):       # events (EventPacket / EventArray): decode + window, cheap
             out = pipe.process(job)      # the model (the node runs this on a worker thread)
-            out.flow, out.motion_in_depth, out.scene_flow_points()
+            emotive_stream.outputs.OUTPUTS["flow"].build(out, OutputOptions(), "rosbags")
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 import time
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from emotive_core.errors import EmotiveError
 from emotive_core.events import check_sensor_size
-from emotive_stream.windows import EventWindower, Window
+from emotive_stream import inputs
+from emotive_stream.windows import EventWindower, Reset, Window, WindowerStats
 from msg_adapters.pointcloud import SCENE_FLOW_DTYPE, make_scene_flow_points
+
+if TYPE_CHECKING:
+    from msg_adapters.events import DecoderStats
 
 __all__ = [
     "MAX_SENSOR_SIZE",
     "SCENE_FLOW_DTYPE",
     "Job",
-    "LoadedModel",
-    "MeanDisplacementPredictor",
     "MotionLike",
     "Pipeline",
     "PipelineConfig",
     "PipelineError",
     "PipelineStats",
-    "SensorSizeLimitError",
     "Predictor",
+    "SensorSizeLimitError",
+    "StreamStats",
     "WindowOutput",
-    "load_predictor",
     "nominal_intrinsics",
-    "resolve_device",
+    "sensor_size_override",
 ]
-
 
 
 #: The largest sensor (H, W) a message may declare: evt3's 11-bit x / y address range, above every
@@ -71,17 +73,12 @@ class MotionLike(Protocol):
 
 
 class Predictor(Protocol):
-    """The model interface (`emotive_core.model.inference.Emotive` fits, no glue needed)."""
+    """The model interface: one window in, its motion out (`emotive_core.model.inference.Emotive`
+    and `StreamingEmotive` fit; `emotive_core.model.inference.WindowPredictor` gives it to a class
+    with the five-argument `predict`)."""
 
-    def predict(
-        self,
-        events_prev: np.ndarray,
-        events_curr: np.ndarray,
-        sensor_size: tuple[int, int],
-        t_start_us: int | None = None,
-        window_us: int = 100_000,
-        iters: int | None = None,
-        input_scale: float = 1.0,
+    def predict_window(
+        self, window: Window, sensor_size: tuple[int, int], iters: int | None = None, input_scale: float = 1.0
     ) -> MotionLike: ...
 
 
@@ -156,6 +153,9 @@ class WindowOutput:
     empty: bool  # True: no events in the window; zero motion, the model was not run
     inference_s: float  # seconds spent in predict (0 for empty windows)
     motion: Any = None  # the predictor's full result (Motion3D: trajectory, flow_at); None if empty
+    _steps: dict[int, list[tuple[int, np.ndarray, np.ndarray]]] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
 
     @property
     def metric(self) -> bool:
@@ -172,6 +172,11 @@ class WindowOutput:
         """
         if k < 1:
             raise PipelineError(f"sub_steps k={k}; expected >= 1")
+        if k not in self._steps:  # flow and motion in depth each read them: the trajectory once
+            self._steps[k] = self._sub_steps(k)
+        return self._steps[k]
+
+    def _sub_steps(self, k: int) -> list[tuple[int, np.ndarray, np.ndarray]]:
         dt_ns = self.job.window.window_us * 1000
         t0_ns = self.job.stamp_ns - dt_ns
         taus = [j / k for j in range(1, k + 1)]
@@ -248,6 +253,15 @@ class PipelineStats:
         return self.inference_total_s / self.inferences if self.inferences else 0.0
 
 
+@dataclass(frozen=True)
+class StreamStats:
+    """A snapshot of the stream's counters: the pipeline's, the windower's and the decoder's (copies)."""
+
+    pipeline: PipelineStats
+    windower: WindowerStats
+    decoder: DecoderStats  # zeros for an injected decoder that keeps none
+
+
 def _as_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
     if hasattr(value, "detach"):
         value = value.detach().cpu().numpy()
@@ -273,8 +287,8 @@ class Pipeline:
     """Decoder -> windower -> predictor for one event topic.
 
     `feed` (decode + window) and `process` (inference) may run on different threads, one
-    thread each: `feed`, `set_intrinsics`, `set_depth` and `reconfigure` on one, `process`
-    on the other.
+    thread each: `feed`, the other inputs (`set_camera_info`, `set_depth_image`, ...) and
+    `reconfigure` on one, `process` on the other.
     """
 
     def __init__(
@@ -289,6 +303,7 @@ class Pipeline:
         self._K: np.ndarray | None = None
         self._depth: np.ndarray | None = None
         self._last_out_end: tuple[int, int] | None = None  # (epoch, t_end_us) of the last job kept
+        self._resets_told = 0  # windower resets already returned by `new_resets`
 
     # -------------------------------------------------------------- inputs
     def reconfigure(self, config: PipelineConfig) -> None:
@@ -319,6 +334,21 @@ class Pipeline:
 
         return auto_input_scale(sensor_size, self.config.model_input_size)
 
+    def input_scale_note(self, sensor_size: tuple[int, int]) -> str:
+        """One line: the input scale for `sensor_size` (H, W), why, and the model input size."""
+        scale = self.input_scale_for(sensor_size)
+        H, W = sensor_size
+        auto, trained = self.config.input_scale == "auto", self.config.model_input_size
+        how = (
+            f"auto from the checkpoint's training size {trained[0]}x{trained[1]}"
+            if auto and trained
+            else "auto, but the checkpoint records no training size: full resolution"
+            if auto
+            else "set by the input_scale parameter"
+        )
+        model = f"{round(H * scale)}x{round(W * scale)}"
+        return f"input_scale {scale:.3f} ({how}): sensor {H}x{W} -> model input {model}"
+
     def restart_stream(self) -> None:
         """Forget the decoder and window state (after packets were skipped): a fresh default
         decoder (an injected one is kept) and a new window epoch."""
@@ -340,6 +370,25 @@ class Pipeline:
             raise PipelineError(f"intrinsics must be a finite [3, 3] with fx, fy > 0, got {k.tolist()}")
         self._K = k
 
+    def set_camera_info(self, msg: Any) -> bool:
+        """Intrinsics from a CameraInfo message (`inputs.camera_info_intrinsics`); False (ignored,
+        the intrinsics unchanged) when it carries none (fx or fy 0)."""
+        K = inputs.camera_info_intrinsics(msg)
+        if K is not None:
+            self.set_intrinsics(K)
+        return K is not None
+
+    def set_depth_image(self, msg: Any) -> None:
+        """Depth from an Image message (`inputs.depth_image_to_metres`); `inputs.DepthImageError`
+        for another encoding or a size other than the events' (the depth is then unchanged)."""
+        depth = inputs.depth_image_to_metres(msg)
+        size = self.sensor_size
+        if size is not None and depth.shape != size:
+            raise inputs.DepthImageError(
+                f"depth image is {depth.shape[1]}x{depth.shape[0]}, events are {size[1]}x{size[0]}"
+            )
+        self.set_depth(depth)
+
     def set_depth(self, depth_m: np.ndarray | None) -> None:
         """Latest depth image float [H, W] metres (0 or NaN = unknown) for metric scene flow."""
         if depth_m is None:
@@ -360,6 +409,25 @@ class Pipeline:
         if size is None or min(size) <= 0:
             return None
         return int(size[0]), int(size[1])
+
+    def stats_snapshot(self) -> StreamStats:
+        """The counters now (copies): pipeline, windower and decoder."""
+        from msg_adapters.events import DecoderStats
+
+        dstats = getattr(self.decoder, "stats", None)
+        return StreamStats(
+            pipeline=replace(self.stats, extra=dict(self.stats.extra)),
+            windower=replace(self.windower.stats),
+            decoder=replace(dstats) if isinstance(dstats, DecoderStats) else DecoderStats(),
+        )
+
+    def new_resets(self) -> list[Reset]:
+        """The time resets of the windowing since the last call (oldest first; at most the
+        windower's `max_resets_kept`)."""
+        count = self.windower.stats.resets
+        fresh = count - self._resets_told
+        self._resets_told = count
+        return list(self.windower.resets)[-fresh:] if fresh > 0 else []
 
     def feed(self, msg: Any) -> list[Job]:
         """Decode one event message and return the jobs (completed windows) it produced."""
@@ -449,16 +517,9 @@ class Pipeline:
                 empty=True,
                 inference_s=0.0,
             )
-        cfg = self.config
         t0 = time.perf_counter()
-        motion = self.predictor.predict(
-            win.events_prev,
-            win.events_curr,
-            (H, W),
-            t_start_us=win.t_start_us,
-            window_us=win.window_us,
-            iters=cfg.iterations,
-            input_scale=self.input_scale_for((H, W)),
+        motion = self.predictor.predict_window(
+            win, (H, W), iters=self.config.iterations, input_scale=self.input_scale_for((H, W))
         )
         flow = _as_array("flow", motion.flow, (2, H, W))
         mid = _as_array("motion_in_depth", motion.motion_in_depth, (H, W))
@@ -477,102 +538,6 @@ class Pipeline:
         for msg in msgs:
             for job in self.feed(msg):
                 yield self.process(job)
-
-
-# --------------------------------------------------------------------------- models
-@dataclass(frozen=True)
-class LoadedModel:
-    """A predictor and where its weights came from."""
-
-    predictor: Predictor
-    source: str  # checkpoint path, or "random initialisation"
-    random_init: bool
-    device: str
-    input_size: tuple[int, int] | None = None  # (H, W) the checkpoint was trained at, if recorded
-
-
-def resolve_device(device: str) -> str:
-    """ "auto" -> "cuda" when available else "cpu"; anything else is returned as given."""
-    if device in ("", "auto"):
-        import torch
-
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    return device
-
-
-def load_predictor(
-    checkpoint: str = "", device: str = "auto", precision: str = "fp32", streaming: bool = True
-) -> LoadedModel:
-    """The EMoTive model: `checkpoint`, else the embedded default, else a random initialisation.
-
-    precision: `fp32` or `bf16` (convolutions in bfloat16, several times faster on AMX / AVX512-BF16 CPUs).
-    streaming: wrap it in `emotive_core.model.streaming.StreamingEmotive` (the previous window's voxel and
-    features reused; the node and `emotive-bag process` both get it from here, so their outputs agree).
-    """
-    loaded = _load_model(checkpoint, device, precision)
-    if not streaming:
-        return loaded
-    from emotive_core.model.streaming import StreamingEmotive
-
-    return dataclasses.replace(loaded, predictor=StreamingEmotive(loaded.predictor))  # type: ignore[arg-type]
-
-
-def _load_model(checkpoint: str, device: str, precision: str) -> LoadedModel:
-    if precision not in ("fp32", "bf16"):
-        raise PipelineError(f"precision={precision!r} is not fp32 or bf16")
-    from pathlib import Path
-
-    path = Path(checkpoint).expanduser() if checkpoint else None
-    if path is not None and not path.is_file():
-        raise PipelineError(f"checkpoint {str(path)!r} does not exist")
-    from emotive_core.model import inference
-    from emotive_core.model.inference import Emotive
-
-    dev = resolve_device(device)
-    from emotive_core.model.weights import training_input_size
-
-    find_default = getattr(inference, "default_checkpoint", None)  # the embedded model, once shipped
-    source = path if path is not None else (find_default() if find_default is not None else None)
-    if source is not None:
-        model = Emotive.from_checkpoint(source, dev, precision)
-        size = training_input_size(model.meta.get("extra"))
-        return LoadedModel(model, str(source), False, dev, size)
-    from emotive_core.model.config import ModelConfig
-
-    return LoadedModel(
-        Emotive.from_config(ModelConfig(), dev, precision=precision), "random initialisation", True, dev
-    )
-
-
-class MeanDisplacementPredictor:
-    """A trivial stand-in model for tests and benchmarks: one global flow for the whole image.
-
-    Flow = mean event position of the current window minus that of the previous one (px);
-    motion in depth = 1. No learning involved; it only moves data through the pipeline.
-    """
-
-    def predict(
-        self,
-        events_prev: np.ndarray,
-        events_curr: np.ndarray,
-        sensor_size: tuple[int, int],
-        t_start_us: int | None = None,
-        window_us: int = 100_000,
-        iters: int | None = None,
-        input_scale: float = 1.0,
-    ) -> MotionLike:
-        H, W = sensor_size
-        flow = np.zeros((2, H, W), np.float32)
-        if len(events_prev) and len(events_curr):
-            flow[0] = events_curr["x"].mean() - events_prev["x"].mean()
-            flow[1] = events_curr["y"].mean() - events_prev["y"].mean()
-        return _Motion(flow=flow, motion_in_depth=np.ones((H, W), np.float32))
-
-
-@dataclass
-class _Motion:
-    flow: np.ndarray
-    motion_in_depth: np.ndarray
 
 
 def sensor_size_override(height: int, width: int) -> tuple[int, int] | None:

@@ -11,13 +11,16 @@ import numpy as np
 import pytest
 
 from emotive_core.data.h5events import EventsH5
+from emotive_core.predictor import WindowPredictor
 from emotive_ros.bag_convert import convert_carla
 from emotive_ros.bag_process import ProcessError, ProcessOptions, process_bag, report_paths
 from emotive_ros.bag_tool import main as bag_main
-from emotive_stream.pipeline import Pipeline, PipelineConfig, load_predictor
+from emotive_stream.pipeline import Pipeline, PipelineConfig
+from emotive_stream.predictors import load_predictor
 from msg_adapters import images, pointcloud
 from msg_adapters.bags import iter_messages, open_bag
 from msg_adapters.events import PacketDecoder, stamp_to_ns
+from msg_adapters.pointcloud import SCENE_FLOW_DTYPE
 
 H, W, N_SAMPLES, DT = 32, 48, 5, 100_000
 
@@ -68,7 +71,7 @@ class _Motion:
         self.flow, self.motion_in_depth = flow, mid
 
 
-class ZeroPredictor:
+class ZeroPredictor(WindowPredictor):
     """Flow 0, motion in depth 1 everywhere."""
 
     def predict(
@@ -85,7 +88,7 @@ class ZeroPredictor:
         return _Motion(np.zeros((2, h, w), np.float32), np.ones((h, w), np.float32))
 
 
-class OraclePredictor:
+class OraclePredictor(WindowPredictor):
     """The GT of the CarlaEvent3D window nearest to the requested one."""
 
     def __init__(self, seq_dir: Path) -> None:
@@ -122,7 +125,7 @@ def test_process_equals_the_pipeline_and_is_deterministic(carla: tuple[Path, Pat
         for conn, _, raw in r.messages(connections=conns):
             msg = r.deserialize(raw, conn.msgtype)
             if conn.topic == "/event_camera/camera_info":
-                pipe.set_intrinsics(np.reshape(msg.k, (3, 3)))
+                assert pipe.set_camera_info(msg)
                 continue
             ref += [pipe.process(job) for job in pipe.feed(msg)]
     assert len(ref) >= N_SAMPLES - 2 and s1.windows == len(ref) == s2.windows
@@ -141,8 +144,10 @@ def test_process_equals_the_pipeline_and_is_deterministic(carla: tuple[Path, Pat
             else:
                 pts = pointcloud.pointcloud2_to_array(msg)
                 assert pts.shape == (H, W)
-                for f in ("x", "y", "z", "vx", "vy", "vz"):
-                    np.testing.assert_array_equal(pts[f], res.scene_flow_points[f])
+                # no depth topic: depth-normalised, velocity fields marked as the node marks them
+                assert pts.dtype.names == ("x", "y", "z", "vx_over_z", "vy_over_z", "vz_over_z")
+                for f, ref_f in zip(pts.dtype.names, SCENE_FLOW_DTYPE.names, strict=True):
+                    np.testing.assert_array_equal(pts[f], res.scene_flow_points[ref_f])
 
 
 def _expected_windows(events: np.ndarray, dt: int = DT) -> list[tuple[int, int]]:
@@ -208,7 +213,7 @@ def test_ros1_bag_input_gives_the_same_outputs(carla: tuple[Path, Path], tmp_pat
             assert (ta, sa) == (tb, sb) and bytes(ma.data) == bytes(mb.data)
 
 
-class _MeanPredictor:
+class _MeanPredictor(WindowPredictor):
     def predict(
         self,
         events_prev: np.ndarray,
@@ -219,7 +224,7 @@ class _MeanPredictor:
         iters: int | None = None,
         input_scale: float = 1.0,
     ) -> _Motion:
-        from emotive_stream.pipeline import MeanDisplacementPredictor
+        from emotive_stream.predictors import MeanDisplacementPredictor
 
         return MeanDisplacementPredictor().predict(events_prev, events_curr, sensor_size)
 

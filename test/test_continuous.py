@@ -8,6 +8,7 @@ import torch
 
 from emotive_core.model.inference import Motion3D
 from emotive_core.nurbs import uniform_knots_and_weights
+from emotive_core.predictor import WindowPredictor
 from emotive_stream.pipeline import Job, WindowOutput
 from emotive_stream.windows import Window
 from msg_adapters.trajectory import image_to_trajectory, trajectory_msg
@@ -126,7 +127,7 @@ def test_node_publishes_sub_steps_and_the_trajectory(ros_context: object) -> Non
 
     motion = make_motion(3)
 
-    class Fixed:
+    class Fixed(WindowPredictor):
         def predict(self, *args: object, **kw: object) -> Motion3D:
             return motion
 

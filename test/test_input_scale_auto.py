@@ -8,13 +8,8 @@ import numpy as np
 import pytest
 
 from emotive_core.model.weights import auto_input_scale, default_checkpoint, training_input_size
-from emotive_stream.pipeline import (
-    MeanDisplacementPredictor,
-    Pipeline,
-    PipelineConfig,
-    PipelineError,
-    load_predictor,
-)
+from emotive_stream.pipeline import Pipeline, PipelineConfig, PipelineError
+from emotive_stream.predictors import MeanDisplacementPredictor, load_predictor
 
 
 def test_default_checkpoint_records_its_training_size_and_auto_picks_it() -> None:

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from emotive_core.events import EVENT_DTYPE
-from emotive_stream.pipeline import MeanDisplacementPredictor
+from emotive_stream.predictors import MeanDisplacementPredictor
 
 H, W = 64, 80
 WINDOW_MS = 10
@@ -114,7 +114,8 @@ class Harness:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.parameter import Parameter
 
-        from emotive_ros.node import EVENT_QOS, OUTPUT_QOS, EmotiveNode
+        from emotive_ros.node import EVENT_QOS, EmotiveNode
+        from emotive_ros.output_publishers import OUTPUT_QOS
 
         self.source = source
         overrides = [Parameter("window_ms", value=WINDOW_MS)] + [
@@ -370,7 +371,7 @@ def test_burst_larger_than_queue_drops_oldest_and_node_survives(make_harness: Ca
     h.connect()
     h.publish(range(121))  # 12 ms of wall time for 11 windows: a burst far faster than the model
     assert h.spin_until(lambda: h.node.counters.queued == 11)
-    assert h.spin_until(lambda: not h.node._queue and len(h.got["flow"]) == len(slow.starts), 5.0)
+    assert h.spin_until(lambda: not h.node.worker.queue and len(h.got["flow"]) == len(slow.starts), 5.0)
     dropped = h.node.counters.dropped
     assert dropped >= 7 and dropped + len(slow.starts) == 11
     last_start = T_FIRST_US + 11 * WINDOW_MS * 1000  # the newest window was kept
@@ -378,7 +379,7 @@ def test_burst_larger_than_queue_drops_oldest_and_node_survives(make_harness: Ca
     n_before = len(h.got["flow"])
     h.publish(range(121, 141), pace_s=0.002)  # later windows are still processed
     assert h.spin_until(lambda: len(h.got["flow"]) > n_before, 5.0)
-    assert h.node._worker.is_alive()
+    assert h.node.worker.thread.is_alive()
     status = {kv.key: kv.value for kv in h.node.diagnostics().values}
     assert status["windows_dropped"] == str(h.node.counters.dropped)
 
@@ -392,20 +393,20 @@ def test_no_subscriber_no_decoding_no_inference_and_clean_shutdown(
     h = make_harness(Source("mono"), predictor=rec, event_type="event_camera_msgs/msg/EventPacket")
     assert h.spin_until(lambda: h.pub.get_subscription_count() > 0)
     h.publish(range(31), pace_s=0.002)
-    assert h.spin_until(lambda: h.node.counters.packets_not_decoded == 31)
+    assert h.spin_until(lambda: h.node.stream.counters.packets_not_decoded == 31)
     assert h.node.pipeline.windower.stats.events_in == 0 and h.node.pipeline.decoder.stats.packets == 0
     assert rec.starts == [] and h.node.pipeline.stats.processed == 0
     from sensor_msgs.msg import Image
 
-    from emotive_ros.node import OUTPUT_QOS
+    from emotive_ros.output_publishers import OUTPUT_QOS
 
     got: list[Any] = []
     h.helper.create_subscription(Image, f"{NAMESPACE}/emotive_node/flow", got.append, OUTPUT_QOS)
     assert h.spin_until(lambda: h.node._pubs["flow"].get_subscription_count() > 0)
     h.publish(range(31, 62), pace_s=0.002)
     assert h.spin_until(lambda: len(got) >= 1)
-    assert h.node.counters.packets_not_decoded == 31
-    worker = h.node._worker
+    assert h.node.stream.counters.packets_not_decoded == 31
+    worker = h.node.worker.thread
     h.executor.shutdown()
     h.node.destroy_node()
     assert not worker.is_alive()
@@ -536,7 +537,7 @@ def test_relative_topics_are_remappable(ros_context: Any) -> None:
         parameter_overrides=[Parameter("event_type", value="event_camera_msgs/msg/EventPacket")],
     )
     try:
-        assert node._event_sub.topic_name == "/elsewhere/events"
+        assert node.intake.sub.topic_name == "/elsewhere/events"
         assert node.resolve_topic_name(node._p("camera_info_topic")) == "/cam2/camera_info"
         assert node._pubs["flow"].topic_name == "/cam2/emotive_node/flow"
     finally:

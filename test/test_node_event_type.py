@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 from test_node import NAMESPACE, H, Source
 
-from emotive_stream.pipeline import MeanDisplacementPredictor
+from emotive_stream.predictors import MeanDisplacementPredictor
 
 PACKET = "event_camera_msgs/msg/EventPacket"
 DVS = "dvs_msgs/msg/EventArray"
@@ -35,7 +35,8 @@ class Graph:
         from rclpy.parameter import Parameter
         from sensor_msgs.msg import Image
 
-        from emotive_ros.node import OUTPUT_QOS, EmotiveNode
+        from emotive_ros.node import EmotiveNode
+        from emotive_ros.output_publishers import OUTPUT_QOS
 
         self.node = EmotiveNode(
             predictor=MeanDisplacementPredictor(),
@@ -96,7 +97,7 @@ class Graph:
     def packets_received(self) -> int:
         """Packets the node took from DDS: decoded, or failed to decode."""
         stats = self.node.pipeline.decoder.stats
-        return stats.packets + stats.bad_packets + self.node.counters.bad_packets
+        return stats.packets + stats.bad_packets + self.node.stream.counters.bad_packets
 
     def close(self) -> None:
         for ex in self.executors:
@@ -172,7 +173,7 @@ def test_detect_mode_switches_to_another_known_type_and_back(graph: Callable[...
         values = {kv.key: kv.value for kv in g.node.diagnostics().values}
         assert values["event_type"] == want and values["event_type_switches"] == str(switches)
         assert values["bad_packets"] == "0", values["last_error"]
-    assert g.node._event_sub.topic_name == f"{NAMESPACE}/events"
+    assert g.node.intake.sub.topic_name == f"{NAMESPACE}/events"
 
 
 def test_detect_mode_with_another_type_already_in_its_own_participant(ros_context: Any) -> None:
@@ -188,7 +189,7 @@ def test_detect_mode_with_another_type_already_in_its_own_participant(ros_contex
     node = EmotiveNode(predictor=MeanDisplacementPredictor(), context=ros_context, namespace=NAMESPACE)
     try:
         assert node.event_type == DVS
-        assert node._event_sub is not None
+        assert node.intake.sub is not None
     finally:
         node.destroy_node()
         helper.destroy_node()

@@ -127,9 +127,11 @@ def test_namespaced_node_reads_params_file_subscribes_relative_topic_without_ros
     imports rosbags or flow_vis (both blocked). The real default model runs (1 iteration)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import Image, PointCloud2
 
-    from emotive_ros.node import EVENT_QOS, OUTPUT_QOS, OUTPUT_TOPICS
+    from emotive_ros.bag_play import rclpy_class
+    from emotive_ros.node import EVENT_QOS
+    from emotive_ros.output_publishers import OUTPUT_QOS
+    from emotive_stream.outputs import OUTPUTS
     from msg_adapters.images import image_to_flow
     from msg_adapters.pointcloud import pointcloud2_to_array
 
@@ -173,9 +175,9 @@ def test_namespaced_node_reads_params_file_subscribes_relative_topic_without_ros
         _wait_log(proc, log, "DEPTH-NORMALISED", 90)  # the node is up, waiting for the event topic
         source = Source("evt3")
         pub = helper.create_publisher(source.msg_type, "/cam1/events", EVENT_QOS)
-        got: dict[str, list] = {name: [] for name in OUTPUT_TOPICS}
-        for name in OUTPUT_TOPICS:
-            cls = PointCloud2 if name == "scene_flow" else Image
+        got: dict[str, list] = {name: [] for name in OUTPUTS}
+        for name, output in OUTPUTS.items():
+            cls = rclpy_class(output.msg_type)
             helper.create_subscription(cls, f"/cam1/emotive_node/{name}", got[name].append, OUTPUT_QOS)
 
         def spin_until(cond: Any, timeout: float) -> bool:
@@ -188,7 +190,7 @@ def test_namespaced_node_reads_params_file_subscribes_relative_topic_without_ros
         assert spin_until(
             lambda: (
                 pub.get_subscription_count() > 0
-                and all(helper.count_publishers(f"/cam1/emotive_node/{n}") for n in OUTPUT_TOPICS)
+                and all(helper.count_publishers(f"/cam1/emotive_node/{n}") for n in OUTPUTS)
             ),
             30,
         )

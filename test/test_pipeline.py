@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 
 from emotive_core.events import EVENT_DTYPE
+from emotive_core.predictor import WindowPredictor
 from emotive_stream.pipeline import (
     SCENE_FLOW_DTYPE,
-    MeanDisplacementPredictor,
     Pipeline,
     PipelineConfig,
     PipelineError,
-    load_predictor,
     nominal_intrinsics,
 )
+from emotive_stream.predictors import MeanDisplacementPredictor, load_predictor
 
 H, W = 24, 32
 
@@ -39,7 +39,7 @@ class _Motion:
     motion_in_depth: np.ndarray
 
 
-class Recorder:
+class Recorder(WindowPredictor):
     """Records every predict call; returns a fixed flow / motion in depth."""
 
     def __init__(self, flow: np.ndarray | None = None, mid: np.ndarray | None = None) -> None:

@@ -19,7 +19,7 @@ import pytest
 from emotive_core.events import EVENT_DTYPE
 from emotive_ros.bag_process import ProcessError, process_bag
 from emotive_ros.bag_tool import main as bag_main
-from emotive_stream.pipeline import MeanDisplacementPredictor
+from emotive_stream.predictors import MeanDisplacementPredictor
 from msg_adapters.bags import BagError, iter_messages, list_topics, open_bag, write_mcap
 from msg_adapters.images import header
 from msg_adapters.mono import encode_mono
@@ -393,7 +393,7 @@ def test_empty_storage_identifier_storage_from_file(tmp_path: Path, rename: bool
 
 # -------------------------------------------------------------- 9. bounded GT matching, streaming export
 def test_gt_evaluator_bounded_when_gt_stamps_never_match() -> None:
-    from emotive_ros.bag_process import GtEvaluator
+    from emotive_stream.gt_matching import GtEvaluator
 
     ev = GtEvaluator(tolerance_us=10_000)
     flow, mid = np.zeros((2, 4, 5), np.float32), np.ones((4, 5), np.float32)

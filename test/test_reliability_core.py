@@ -14,7 +14,8 @@ import torch
 from emotive_core.events import EVENT_DTYPE
 from emotive_core.model.inference import CheckpointError, load_checkpoint, save_checkpoint
 from emotive_core.model.weights import DEFAULT_WEIGHTS, default_checkpoint
-from emotive_stream.pipeline import MeanDisplacementPredictor, Pipeline, PipelineConfig
+from emotive_stream.pipeline import Pipeline, PipelineConfig
+from emotive_stream.predictors import MeanDisplacementPredictor
 from msg_adapters.mono import encode_mono
 
 REPO = Path(__file__).resolve().parents[1]

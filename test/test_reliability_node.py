@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from emotive_core.events import EVENT_DTYPE
-from emotive_stream.pipeline import MeanDisplacementPredictor
+from emotive_stream.predictors import MeanDisplacementPredictor
 
 pytestmark = pytest.mark.ros
 
@@ -107,10 +107,10 @@ def test_any_exception_from_one_message_is_dropped_and_counted(node: Any) -> Non
 
 
 def test_exception_on_the_decode_thread_drops_that_message_and_keeps_decoding(node: Any) -> None:
-    """Packets go through the decode thread (`_queue_events`): a failure anywhere in handling one
+    """Packets go through the decode thread (`EventIntake.put`): a failure anywhere in handling one
     message (here: the subscriber check) counts it and the thread takes the next message."""
     calls = {"n": 0}
-    real = node._poll_subscribers
+    real = node.stream.poll_subscribers
 
     def flaky() -> None:
         calls["n"] += 1
@@ -118,16 +118,16 @@ def test_exception_on_the_decode_thread_drops_that_message_and_keeps_decoding(no
             raise RuntimeError("graph query failed")
         real()
 
-    node._active = False  # every packet goes through the subscriber check
-    node._poll_subscribers = flaky
+    node.stream.active = False  # every packet goes through the subscriber check
+    node.stream.poll_subscribers = flaky
     for k in range(3):
-        node._queue_events(mono_packet(k))
+        node.intake.put(mono_packet(k))
     deadline = time.monotonic() + 10.0
-    while (node._inbox or node._decoding) and time.monotonic() < deadline:
+    while (node.intake.inbox or node.intake.decoding) and time.monotonic() < deadline:
         time.sleep(0.01)
     assert diag(node)["bad_packets"] == "1"
     assert diag(node)["last_error"] == "RuntimeError: graph query failed"
-    assert node._decoder_thread.is_alive()
+    assert node.intake.thread.is_alive()
     assert node.pipeline.windower.stats.events_in == 2 * H  # the two later packets were decoded
 
 

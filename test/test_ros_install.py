@@ -81,7 +81,7 @@ def test_package_xml_declares_every_import_of_the_node() -> None:
     probe = (
         "import sys, json\n"
         "import emotive_ros.node_cli, emotive_ros.node\n"
-        "from emotive_stream.pipeline import load_predictor, MeanDisplacementPredictor\n"
+        "from emotive_stream.predictors import load_predictor, MeanDisplacementPredictor\n"
         "from msg_adapters import images, pointcloud, events\n"
         "import numpy as np\n"
         "images.flow_bgr8_msg(np.zeros((2, 4, 4), np.float32), 0, 'a')\n"

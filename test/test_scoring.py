@@ -117,7 +117,7 @@ def test_eval_and_process_report_the_same_numbers_on_the_same_window(tmp_path) -
     prediction and the sample's GT as `convert` writes it (NaN where invalid)."""
     from emotive_core.data.synthetic import SceneConfig, generate_sequence
     from emotive_core.evaluate import EvalModel, evaluate
-    from emotive_ros.bag_process import GtEvaluator
+    from emotive_stream.gt_matching import GtEvaluator
 
     torch.set_num_threads(1)
     sc = SceneConfig(height=32, width=48, render_hz=500.0, texture_size=64, ego_speed_mps=(25.0, 35.0),

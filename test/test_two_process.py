@@ -15,7 +15,7 @@ import pytest
 
 from emotive_ros.bag_convert import convert_carla
 from emotive_ros.bag_process import ProcessOptions, process_bag
-from emotive_stream.pipeline import MeanDisplacementPredictor
+from emotive_stream.predictors import MeanDisplacementPredictor
 from msg_adapters import images, pointcloud
 from msg_adapters.bags import iter_messages, open_bag
 from msg_adapters.events import stamp_to_ns

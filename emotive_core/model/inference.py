@@ -27,6 +27,7 @@ from emotive_core.model.config import ConfigError, ModelConfig, load_config
 from emotive_core.model.emotive import EmotiveNet, EmotiveOutput
 from emotive_core.model.inputs import collate, prepare_inputs
 from emotive_core.nurbs import Trajectory
+from emotive_core.predictor import WindowPredictor
 
 CHECKPOINT_FORMAT = "emotive-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -265,7 +266,7 @@ def load_checkpoint(
 
 
 # -- the wrapper ------------------------------------------------------------------------------------------
-class Emotive:
+class Emotive(WindowPredictor):
     """A ready network on a device, with event-in / numpy-out prediction."""
 
     def __init__(

@@ -37,6 +37,7 @@ from emotive_core.model.inference import (
 )
 from emotive_core.model.inputs import collate, prepare_inputs
 from emotive_core.nurbs import Trajectory
+from emotive_core.predictor import WindowPredictor
 
 #: Warm start off by default: measured worse for the embedded default model (docs/benchmarks.md
 #: "Streaming": EPE 2.13 warm vs 1.49 cold px); it was trained from P = 0 only, E-RAFT with warm starts.
@@ -99,7 +100,7 @@ def warm_start(state: CoarseState, s: float, degree: int) -> Tensor:
     return moved.reshape(free.shape)
 
 
-class StreamingEmotive:
+class StreamingEmotive(WindowPredictor):
     """`Emotive.predict` for consecutive (or overlapping) windows, with feature reuse and warm start.
 
     Same call as `Emotive.predict` (it fits `emotive_stream.pipeline.Predictor`); one instance per

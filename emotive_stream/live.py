@@ -1,0 +1,148 @@
+"""The live node's stream, without rclpy: what happens to each message between subscription and publisher.
+
+Three threads touch it: the decode thread (`on_events`: decode + window, then `Worker.submit`),
+the executor (`camera_info`, `depth_image`, `poll_subscribers`, parameter changes through `lock`)
+and the worker (`run_job`: the model, then `publish`). Events are decoded only while `wanted()`
+(somebody subscribes to an output); when that returns, the stream restarts (a new decoder and
+window epoch), as after a bag loop.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from emotive_core.errors import EmotiveError
+from emotive_stream.pipeline import Job, Pipeline, WindowOutput
+from emotive_stream.worker import Worker
+
+__all__ = ["IntakeCounters", "LiveStream", "SENSOR_CHANGE_WARN_S"]
+
+#: A sensor size change is said at most once per this many seconds (it repeats every packet).
+SENSOR_CHANGE_WARN_S = 10.0
+
+
+@dataclass
+class IntakeCounters:
+    """Event messages not turned into windows, since construction."""
+
+    packets_not_decoded: int = 0  # skipped: nobody subscribed to any output
+    bad_packets: int = 0  # failed to take, decode or window
+    last_error: str = ""  # of the last bad packet
+    inbox_dropped: int = 0  # dropped before decoding: the decode thread fell a queue depth behind
+
+
+class LiveStream:
+    """`pipeline` fed live; completed windows go through a `Worker` of `queue_size` to `publish`.
+
+    `publish(out, stopping)` sends one window's outputs (nothing once `stopping()`); `wanted()`
+    says whether anybody subscribes; `info(text)` / `warning(text)` log; `warn_once(key, text)`
+    logs a warning once per key.
+    """
+
+    def __init__(
+        self,
+        pipeline: Pipeline,
+        queue_size: int,
+        publish: Callable[[WindowOutput, Callable[[], bool]], None],
+        wanted: Callable[[], bool],
+        info: Callable[[str], None],
+        warning: Callable[[str], None],
+        warn_once: Callable[[str, str], None],
+    ) -> None:
+        self.pipeline = pipeline
+        self.lock = threading.Lock()  # the pipeline's inputs and settings: decode thread vs executor
+        self.counters = IntakeCounters()
+        self.active = False  # somebody subscribes to an output: decode events
+        self._publish, self._wanted = publish, wanted
+        self._info, self._warning, self._warn_once = info, warning, warn_once
+        self._sensor_warned_at = -SENSOR_CHANGE_WARN_S
+        self.scale_logged: tuple[int, int] | None = None  # sensor size of the last input-scale note
+        self.worker = Worker(self.run_job, queue_size, self._job_failed)
+
+    # ------------------------------------------------------------- inputs
+    def restart(self) -> None:
+        """Forget the decoder and window state (a new epoch)."""
+        with self.lock:
+            self.pipeline.restart_stream()
+
+    def poll_subscribers(self) -> None:
+        """Follow `wanted()`: decoding restarts cleanly when a subscriber returns."""
+        active = self._wanted()
+        if active and not self.active:
+            self.restart()
+        self.active = active
+
+    def on_events(self, msg: Any, received: float | None = None) -> None:
+        """Decode and window one event message; `received`: its arrival, monotonic s (default now)."""
+        received = time.monotonic() if received is None else received
+        if not self.active:
+            self.poll_subscribers()  # a subscriber may have just arrived
+            if not self.active:
+                self.counters.packets_not_decoded += 1
+                return
+        try:
+            with self.lock:
+                jobs = self.pipeline.feed(msg)
+                resets = self.pipeline.new_resets()
+        except Exception as err:  # any failure of one message drops that message, never the node
+            self.bad_packet(err)
+            return
+        for r in resets:
+            what = "jumped backwards (bag loop?)" if r.reason == "backwards" else "jumped forward"
+            what += " past max gap" if r.reason != "backwards" else ""
+            self._warning(
+                f"event time {what}: {r.last_t_us} us -> {r.new_t_us} us; windows restart (epoch {r.epoch})"
+            )
+        self.worker.submit(jobs, received)
+
+    def bad_packet(self, err: Exception) -> None:
+        """Count a dropped event message and remember why (diagnostics `bad_packets`, `last_error`)."""
+        from msg_adapters.events import SensorSizeError
+
+        c = self.counters
+        c.bad_packets += 1
+        c.last_error = f"{type(err).__name__}: {err}"
+        if isinstance(err, SensorSizeError) and "changed" in str(err):
+            now = time.monotonic()
+            if now - self._sensor_warned_at >= SENSOR_CHANGE_WARN_S:
+                self._sensor_warned_at = now
+                self._warning(f"event sensor size changed, packet dropped: {err}")
+            return
+        self._warn_once(f"feed:{type(err).__name__}", f"bad event message skipped: {err}")
+
+    def camera_info(self, msg: Any) -> None:
+        """A CameraInfo message: the intrinsics (one without them, or a bad one, is ignored)."""
+        try:
+            with self.lock:
+                usable = self.pipeline.set_camera_info(msg)
+        except EmotiveError as err:
+            self._warn_once("k", f"CameraInfo ignored: {err}")
+            return
+        if not usable:
+            self._warn_once("k0", "CameraInfo has no intrinsics (fx or fy is 0): ignored")
+
+    def depth_image(self, msg: Any) -> None:
+        """A depth Image (32FC1 m / 16UC1 mm); another encoding or size is ignored (said once)."""
+        try:
+            with self.lock:
+                self.pipeline.set_depth_image(msg)
+        except EmotiveError as err:
+            self._warn_once("depth", f"depth image ignored: {err}")
+
+    # ------------------------------------------------------------- worker
+    def run_job(self, job: Job) -> bool:
+        """Worker thread: process and publish one window; False when nobody subscribes."""
+        if not self._wanted():
+            return False
+        if self.scale_logged != job.sensor_size:  # said once per sensor size / setting
+            self.scale_logged = job.sensor_size
+            self._info(self.pipeline.input_scale_note(job.sensor_size))
+        self._publish(self.pipeline.process(job), lambda: self.worker.stopping)
+        return True
+
+    def _job_failed(self, job: Job, err: Exception) -> None:
+        self._warn_once(f"work:{type(err).__name__}", f"window {job.seq} failed: {err!r}")
