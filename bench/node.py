@@ -112,9 +112,8 @@ def _harness(conn, rate: float, seconds: float, skip: tuple[str, ...]) -> None:
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import Image
 
-    from emotive_ros.bag_play import rclpy_class
     from emotive_ros.node import EVENT_QOS
-    from emotive_ros.output_publishers import OUTPUT_QOS
+    from emotive_ros.output_publishers import OUTPUT_QOS, message_class
     from emotive_stream.outputs import OUTPUTS
     from msg_adapters.images import header
 
@@ -130,7 +129,7 @@ def _harness(conn, rate: float, seconds: float, skip: tuple[str, ...]) -> None:
     subs = [helper.create_subscription(Image, "/event_camera/emotive_node/flow", on_flow, OUTPUT_QOS)]
     for name, output in OUTPUTS.items():  # every output subscribed but `skip`
         if name != "flow" and name not in skip:
-            cls = rclpy_class(output.msg_type)
+            cls = message_class(output.msg_type)
             subs.append(
                 helper.create_subscription(
                     cls, f"/event_camera/emotive_node/{name}", lambda m: None, OUTPUT_QOS

@@ -137,13 +137,13 @@ def process_bag(
                     raise
                 run.bad_event_message("deserialise", f"event message {k} skipped: {err}")
                 continue
-            if conn.topic in gt_kind:
+            if conn.topic in gt_kind:  # GT depth may also be the depth input (`--depth-topic /gt/depth`)
                 run.ground_truth(gt_kind[conn.topic], msg)
-            elif conn.topic == cam:
+            if conn.topic == cam:
                 run.camera_info(msg)
             elif conn.topic == opts.depth_topic:
                 run.depth_image(msg)
-            else:
+            elif conn.topic == ev.name:
                 for topic, stamp, out_msg in run.events(msg):
                     writer.write(topic, stamp, out_msg)
         bar.close()

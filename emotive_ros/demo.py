@@ -34,6 +34,8 @@ __all__ = ["DemoError", "bev_figure", "main", "run_demo"]
 NODE_NAME = "emotive_node"
 CAMERA_NS = "/event_camera"  # the node runs in the camera's namespace (reads <ns>/events)
 NODE_FULL = f"{CAMERA_NS}/{NODE_NAME}"  # its outputs: <ns>/emotive_node/flow, ...
+#: The outputs recorded (all of `emotive_stream.outputs.OUTPUTS` but the per-pixel trajectory).
+RECORDED = ("flow", "motion_in_depth", "scene_flow", "flow_vis", "mid_vis")
 
 
 class DemoError(EmotiveError):
@@ -311,6 +313,8 @@ def run_demo(
 
     from emotive_ros.bag_convert import ConvertOptions, convert_carla
     from emotive_ros.bag_record import record
+    from emotive_ros.topic_names import output_topics
+    from emotive_stream.outputs import OUTPUTS
     from emotive_stream.report import metrics_markdown, write_report
 
     t_start = time.monotonic()
@@ -371,14 +375,8 @@ def run_demo(
         NODE_FULL,
     ]
     out_bag = out / "output_bag"
-    topics = {
-        f"{NODE_FULL}/flow": "sensor_msgs/msg/Image",
-        f"{NODE_FULL}/motion_in_depth": "sensor_msgs/msg/Image",
-        f"{NODE_FULL}/scene_flow": "sensor_msgs/msg/PointCloud2",
-        f"{NODE_FULL}/flow_vis": "sensor_msgs/msg/Image",
-        f"{NODE_FULL}/mid_vis": "sensor_msgs/msg/Image",
-        "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-    }
+    topics = {t: OUTPUTS[name].msg_type for name, t in output_topics(NODE_NAME, RECORDED, CAMERA_NS).items()}
+    topics["/diagnostics"] = "diagnostic_msgs/msg/DiagnosticArray"
     children: list[_Child] = []
     ctx = Context()
     rclpy.init(context=ctx)

@@ -2,20 +2,26 @@
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from emotive_ros.bag_play import rclpy_class
 from emotive_stream.outputs import OUTPUTS, OutputOptions
 from emotive_stream.pipeline import WindowOutput
 
-__all__ = ["OUTPUT_QOS", "OutputPublishers"]
+__all__ = ["OUTPUT_QOS", "OutputPublishers", "message_class"]
 
 #: Outputs: reliable, shallow (images are large); sub-stepped outputs get 2 K (K messages per window).
 OUTPUT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=2)
+
+
+def message_class(msg_type: str) -> Any:
+    """The rclpy class of `pkg/msg/Name` (no rosbags needed)."""
+    pkg, _, name = msg_type.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
 class OutputPublishers:
@@ -32,7 +38,7 @@ class OutputPublishers:
                 qos = QoSProfile(
                     reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=2 * k
                 )
-            self.pubs[name] = node.create_publisher(rclpy_class(output.msg_type), f"~/{name}", qos)
+            self.pubs[name] = node.create_publisher(message_class(output.msg_type), f"~/{name}", qos)
 
     def any_subscriber(self) -> bool:
         """True when some output has a subscriber."""

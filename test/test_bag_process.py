@@ -350,3 +350,43 @@ def test_output_topics_are_the_live_nodes_in_the_event_topics_namespace(
         assert [c.topic for c in r.connections] == ["/emotive_node/flow"]
     assert bag_main(["process", str(bag), str(tmp_path / "bad"), "--namespace", "cam1", "--no-progress"]) == 2
     assert "namespace 'cam1': expected an absolute ROS namespace" in capsys.readouterr().err
+
+
+def test_gt_depth_as_the_depth_topic_gives_metric_scene_flow(
+    carla: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """`--depth-topic /gt/depth`: the GT depth feeds both the metrics and the pipeline, so the cloud
+    is metric (velocity fields vx, vy, vz: metres) at the depth's points; without it, depth-normalised."""
+    _, bag = carla
+    metric, plain = tmp_path / "metric", tmp_path / "plain"
+    for out, opts in ((metric, ProcessOptions(depth_topic="/gt/depth")), (plain, ProcessOptions())):
+        process_bag(bag, out, None, opts, predictor=ZeroPredictor(), progress=False)
+    clouds = [pointcloud.pointcloud2_to_array(m) for _, _, m in _outputs(metric)["scene_flow"]]
+    assert clouds and all(c.dtype.names[3:] == ("vx", "vy", "vz") for c in clouds)
+    assert np.nanmax(np.abs(clouds[-1]["z"] - 1.0)) > 0.1  # positions at the depth, not on Z = 1
+    plain_clouds = [pointcloud.pointcloud2_to_array(m) for _, _, m in _outputs(plain)["scene_flow"]]
+    assert all(c.dtype.names[3:] == ("vx_over_z", "vy_over_z", "vz_over_z") for c in plain_clouds)
+    assert all(np.nanmax(np.abs(c["z"] - 1.0)) == 0.0 for c in plain_clouds)
+
+
+def test_output_options_and_trajectory_offline(carla: tuple[Path, Path], tmp_path: Path) -> None:
+    """The node's output options apply offline too (one table): K sub-steps per window on flow and
+    motion in depth, a strided cloud, its frame; the stand-in predictor has no trajectory (none written)."""
+    from emotive_stream.outputs import OutputOptions
+
+    _, bag = carla
+    out = tmp_path / "opts"
+    opts = OutputOptions(sub_steps=3, scene_flow_stride=2, scene_flow_frame_id="world")
+    s = process_bag(
+        bag, out, None, ProcessOptions(outputs=("flow", "motion_in_depth", "scene_flow", "trajectory")),
+        predictor=ZeroPredictor(), progress=False, output_options=opts,
+    )
+    got = _outputs(out)
+    node = "/event_camera/emotive_node"
+    assert len(got["flow"]) == len(got["motion_in_depth"]) == 3 * s.windows > 0
+    assert s.outputs == {f"{node}/flow": 3 * s.windows, f"{node}/motion_in_depth": 3 * s.windows,
+                         f"{node}/scene_flow": s.windows, f"{node}/trajectory": 0}
+    stamps = [stamp for _, stamp, _ in got["flow"]]
+    assert stamps == sorted(stamps) and stamps[2::3] == s.stamps_ns  # the last sub-step is the window end
+    cloud = got["scene_flow"][0][2]
+    assert (cloud.height, cloud.width) == (H // 2, W // 2) and cloud.header.frame_id == "world"

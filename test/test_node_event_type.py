@@ -134,7 +134,7 @@ def graph(ros_context: Any) -> Iterator[Callable[..., Graph]]:
 def test_detect_mode_gets_every_packet_a_plain_subscriber_gets(graph: Callable[..., Graph]) -> None:
     g = graph()
     assert g.spin_until(lambda: g.node._pubs["flow"].get_subscription_count() > 0)
-    assert g.node._any_subscriber() and g.spin_until(lambda: g.node._active)  # decoding from the start
+    assert g.node._any_subscriber() and g.spin_until(lambda: g.node.stream.active)  # decoding from the start
     assert g.spin_until(g.driver_knows_the_node)
     assert g.node.diagnostics().message == "waiting for the event topic"
     src = Source("evt3")

@@ -128,9 +128,8 @@ def test_namespaced_node_reads_params_file_subscribes_relative_topic_without_ros
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from emotive_ros.bag_play import rclpy_class
     from emotive_ros.node import EVENT_QOS
-    from emotive_ros.output_publishers import OUTPUT_QOS
+    from emotive_ros.output_publishers import OUTPUT_QOS, message_class
     from emotive_stream.outputs import OUTPUTS
     from msg_adapters.images import image_to_flow
     from msg_adapters.pointcloud import pointcloud2_to_array
@@ -177,7 +176,7 @@ def test_namespaced_node_reads_params_file_subscribes_relative_topic_without_ros
         pub = helper.create_publisher(source.msg_type, "/cam1/events", EVENT_QOS)
         got: dict[str, list] = {name: [] for name in OUTPUTS}
         for name, output in OUTPUTS.items():
-            cls = rclpy_class(output.msg_type)
+            cls = message_class(output.msg_type)
             helper.create_subscription(cls, f"/cam1/emotive_node/{name}", got[name].append, OUTPUT_QOS)
 
         def spin_until(cond: Any, timeout: float) -> bool:
