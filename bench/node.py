@@ -360,13 +360,13 @@ def main() -> None:
 
 
 class _WithIters(WindowPredictor):
-    """predict() with a fixed iteration count and input scale (as the node passes them)."""
+    """predict_window() with a fixed iteration count and input scale (as the node passes them)."""
 
     def __init__(self, predictor, iters: int | None, input_scale: float = 1.0) -> None:
         self.predictor, self.iters, self.input_scale = predictor, iters, input_scale
 
-    def predict(self, *args, **kw):
-        return self.predictor.predict(*args, iters=self.iters, input_scale=self.input_scale, **kw)
+    def predict_window(self, window, sensor_size, iters=None, input_scale=1.0):
+        return self.predictor.predict_window(window, sensor_size, self.iters, self.input_scale)
 
 
 if __name__ == "__main__":

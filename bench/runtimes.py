@@ -60,6 +60,7 @@ from torch import Tensor, nn  # noqa: E402
 from emotive_core.model.emotive import EmotiveNet  # noqa: E402
 from emotive_core.model.inference import Emotive, default_checkpoint, window_request  # noqa: E402
 from emotive_core.model.inputs import collate, prepare_inputs  # noqa: E402
+from emotive_core.predictor import EventPair  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from node import T_FIRST_US, WINDOW_MS, H, W, synth_packets  # noqa: E402  (bench/node.py)
@@ -123,7 +124,7 @@ def window_batch(net: EmotiveNet, case: Case, seed: int, left_half: bool = False
     if left_half:
         prev, curr = prev[prev["x"] < W // 2], curr[curr["x"] < W // 2]
     t0 = T_FIRST_US + WINDOW_MS * 1000
-    req = window_request(prev, curr, (H, W), t0, WINDOW_MS * 1000, case.scale)
+    req = window_request(EventPair(prev, curr, t0, WINDOW_MS * 1000), (H, W), case.scale)
     inputs = prepare_inputs(req.events_prev, req.events_curr, req.size, req.t0, req.dt, net.cfg)
     batch = collate([inputs])
     if case.stream:

@@ -25,7 +25,6 @@ from typing import Any
 from emotive_ros.bag_convert import DEFAULT_GT_PREFIX, gt_topics
 from emotive_ros.process_options import (
     DEFAULT_OUTPUTS,
-    MAX_BAD_FRACTION,
     ProcessError,
     ProcessOptions,
     ProcessSummary,
@@ -38,16 +37,7 @@ from emotive_stream.offline import OfflineRun
 from emotive_stream.outputs import OUTPUT_NAMES, OUTPUTS, OutputOptions
 from emotive_stream.report import report_paths, write_report
 
-__all__ = [
-    "DEFAULT_OUTPUTS",
-    "MAX_BAD_FRACTION",
-    "ProcessError",
-    "ProcessOptions",
-    "ProcessSummary",
-    "add_process",
-    "process_bag",
-    "run_process",
-]
+__all__ = ["add_process", "process_bag", "run_process"]  # options and results: emotive_ros.process_options
 
 def process_bag(
     inp: str | Path,

@@ -125,7 +125,7 @@ def export_events(
     from tqdm import tqdm
 
     from emotive_core.event_writer import EventFileWriter
-    from emotive_ros.bag_process import MAX_BAD_FRACTION
+    from emotive_ros.process_options import MAX_BAD_FRACTION
     from msg_adapters.bags import BagError, find_event_topic, iter_messages, list_topics, open_bag
     from msg_adapters.events import PacketDecoder
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from emotive_core.predictor import WindowPredictor
+from emotive_core.predictor import EventWindow, WindowPredictor
 from emotive_stream.pipeline import MotionLike, PipelineError, Predictor
 
 __all__ = ["LoadedModel", "MeanDisplacementPredictor", "load_predictor", "resolve_device"]
@@ -77,23 +77,21 @@ def _load_model(checkpoint: str, device: str, precision: str) -> LoadedModel:
     )
 
 
-class MeanDisplacementPredictor(WindowPredictor):
+class MeanDisplacementPredictor(WindowPredictor[MotionLike]):
     """A trivial stand-in model for tests and benchmarks: one global flow for the whole image.
 
     Flow = mean event position of the current window minus that of the previous one (px);
     motion in depth = 1. No learning involved; it only moves data through the pipeline.
     """
 
-    def predict(
+    def predict_window(
         self,
-        events_prev: np.ndarray,
-        events_curr: np.ndarray,
+        window: EventWindow,
         sensor_size: tuple[int, int],
-        t_start_us: int | None = None,
-        window_us: int = 100_000,
         iters: int | None = None,
         input_scale: float = 1.0,
     ) -> MotionLike:
+        events_prev, events_curr = window.events_prev, window.events_curr
         H, W = sensor_size
         flow = np.zeros((2, H, W), np.float32)
         if len(events_prev) and len(events_curr):

@@ -13,10 +13,13 @@ import pytest
 from emotive_core.data.h5events import EventsH5
 from emotive_core.predictor import WindowPredictor
 from emotive_ros.bag_convert import convert_carla
-from emotive_ros.bag_process import ProcessError, ProcessOptions, process_bag, report_paths
+from emotive_ros.bag_process import process_bag
 from emotive_ros.bag_tool import main as bag_main
+from emotive_ros.process_options import ProcessError, ProcessOptions
 from emotive_stream.pipeline import Pipeline, PipelineConfig
 from emotive_stream.predictors import load_predictor
+from emotive_stream.report import report_paths
+from emotive_stream.windows import Window
 from msg_adapters import images, pointcloud
 from msg_adapters.bags import iter_messages, open_bag
 from msg_adapters.events import PacketDecoder, stamp_to_ns
@@ -74,15 +77,8 @@ class _Motion:
 class ZeroPredictor(WindowPredictor):
     """Flow 0, motion in depth 1 everywhere."""
 
-    def predict(
-        self,
-        events_prev: np.ndarray,
-        events_curr: np.ndarray,
-        sensor_size: tuple[int, int],
-        t_start_us: int | None = None,
-        window_us: int = DT,
-        iters: int | None = None,
-        input_scale: float = 1.0,
+    def predict_window(
+        self, window: Window, sensor_size: tuple[int, int], iters: int | None = None, input_scale: float = 1.0
     ) -> _Motion:
         h, w = sensor_size
         return _Motion(np.zeros((2, h, w), np.float32), np.ones((h, w), np.float32))
@@ -95,17 +91,10 @@ class OraclePredictor(WindowPredictor):
         self.ts = np.loadtxt(seq_dir / "timestamps.txt", delimiter=",", dtype=np.int64, ndmin=2)
         self.seq_dir = seq_dir
 
-    def predict(
-        self,
-        events_prev: np.ndarray,
-        events_curr: np.ndarray,
-        sensor_size: tuple[int, int],
-        t_start_us: int | None = None,
-        window_us: int = DT,
-        iters: int | None = None,
-        input_scale: float = 1.0,
+    def predict_window(
+        self, window: Window, sensor_size: tuple[int, int], iters: int | None = None, input_scale: float = 1.0
     ) -> _Motion:
-        i = int(np.argmin(np.abs(self.ts[:, 0] - t_start_us)))
+        i = int(np.argmin(np.abs(self.ts[:, 0] - window.t_start_us)))
         z = np.load(self.seq_dir / "gt" / f"{i:06d}.npz")
         return _Motion(z["flow"].copy(), np.where(z["mid_valid"], z["mid"], 1.0).astype(np.float32))
 
@@ -214,19 +203,12 @@ def test_ros1_bag_input_gives_the_same_outputs(carla: tuple[Path, Path], tmp_pat
 
 
 class _MeanPredictor(WindowPredictor):
-    def predict(
-        self,
-        events_prev: np.ndarray,
-        events_curr: np.ndarray,
-        sensor_size: tuple[int, int],
-        t_start_us: int | None = None,
-        window_us: int = DT,
-        iters: int | None = None,
-        input_scale: float = 1.0,
+    def predict_window(
+        self, window: Window, sensor_size: tuple[int, int], iters: int | None = None, input_scale: float = 1.0
     ) -> _Motion:
         from emotive_stream.predictors import MeanDisplacementPredictor
 
-        return MeanDisplacementPredictor().predict(events_prev, events_curr, sensor_size)
+        return MeanDisplacementPredictor().predict_window(window, sensor_size)
 
 
 def _gt_windows_matched(seq_dir: Path, tol_us: int = 10_000) -> list[int]:

@@ -128,7 +128,7 @@ def test_node_publishes_sub_steps_and_the_trajectory(ros_context: object) -> Non
     motion = make_motion(3)
 
     class Fixed(WindowPredictor):
-        def predict(self, *args: object, **kw: object) -> Motion3D:
+        def predict_window(self, *args: object, **kw: object) -> Motion3D:
             return motion
 
     node = EmotiveNode(

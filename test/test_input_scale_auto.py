@@ -45,9 +45,9 @@ def test_auto_scale_reaches_the_predictor_and_fixed_scale_stays() -> None:
     seen: list[float] = []
 
     class Spy(MeanDisplacementPredictor):
-        def predict(self, *a, input_scale: float = 1.0, **k):  # type: ignore[override]
+        def predict_window(self, window, sensor_size, iters=None, input_scale=1.0):  # type: ignore[override]
             seen.append(input_scale)
-            return super().predict(*a, input_scale=input_scale, **k)
+            return super().predict_window(window, sensor_size, iters, input_scale)
 
     from emotive_core.events import EVENT_DTYPE
 

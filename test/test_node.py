@@ -353,10 +353,10 @@ class SlowPredictor(MeanDisplacementPredictor):
         self.delay = delay
         self.starts: list[int] = []
 
-    def predict(self, events_prev, events_curr, sensor_size, t_start_us=None, **kw):  # type: ignore[override]
-        self.starts.append(int(t_start_us))
+    def predict_window(self, window, sensor_size, iters=None, input_scale=1.0):  # type: ignore[override]
+        self.starts.append(int(window.t_start_us))
         time.sleep(self.delay)
-        return super().predict(events_prev, events_curr, sensor_size, t_start_us, **kw)
+        return super().predict_window(window, sensor_size, iters, input_scale)
 
 
 def test_burst_larger_than_queue_drops_oldest_and_node_survives(make_harness: Callable[..., Harness]) -> None:

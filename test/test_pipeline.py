@@ -47,23 +47,14 @@ class Recorder(WindowPredictor):
         self.flow = np.zeros((2, H, W), np.float32) if flow is None else flow
         self.mid = np.ones((H, W), np.float32) if mid is None else mid
 
-    def predict(
-        self,
-        events_prev,
-        events_curr,
-        sensor_size,
-        t_start_us=None,
-        window_us=100_000,
-        iters=None,
-        input_scale=1.0,
-    ):
+    def predict_window(self, window, sensor_size, iters=None, input_scale=1.0):
         self.calls.append(
             dict(
-                prev=events_prev["t"].tolist(),
-                curr=events_curr["t"].tolist(),
+                prev=window.events_prev["t"].tolist(),
+                curr=window.events_curr["t"].tolist(),
                 size=sensor_size,
-                t_start=t_start_us,
-                window=window_us,
+                t_start=window.t_start_us,
+                window=window.window_us,
                 iters=iters,
                 scale=input_scale,
             )

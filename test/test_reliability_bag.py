@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 
 from emotive_core.events import EVENT_DTYPE
-from emotive_ros.bag_process import ProcessError, process_bag
+from emotive_ros.bag_process import process_bag
 from emotive_ros.bag_tool import main as bag_main
+from emotive_ros.process_options import ProcessError
 from emotive_stream.predictors import MeanDisplacementPredictor
 from msg_adapters.bags import BagError, iter_messages, list_topics, open_bag, write_mcap
 from msg_adapters.images import header

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from emotive_ros.bag_convert import convert_carla
-from emotive_ros.bag_process import ProcessOptions, process_bag
+from emotive_ros.bag_process import process_bag
+from emotive_ros.process_options import ProcessOptions
 from emotive_stream.predictors import MeanDisplacementPredictor
 from msg_adapters import images, pointcloud
 from msg_adapters.bags import iter_messages, open_bag

@@ -27,7 +27,7 @@ from emotive_core.model.config import ConfigError, ModelConfig, load_config
 from emotive_core.model.emotive import EmotiveNet, EmotiveOutput
 from emotive_core.model.inputs import collate, prepare_inputs
 from emotive_core.nurbs import Trajectory
-from emotive_core.predictor import WindowPredictor
+from emotive_core.predictor import EventWindow, WindowPredictor
 
 CHECKPOINT_FORMAT = "emotive-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -266,7 +266,7 @@ def load_checkpoint(
 
 
 # -- the wrapper ------------------------------------------------------------------------------------------
-class Emotive(WindowPredictor):
+class Emotive(WindowPredictor[Motion3D]):
     """A ready network on a device, with event-in / numpy-out prediction."""
 
     def __init__(
@@ -315,23 +315,22 @@ class Emotive(WindowPredictor):
         """Write this model's checkpoint atomically."""
         return save_checkpoint(path, self.net, extra)
 
-    def predict(
+    def predict_window(
         self,
-        events_prev: np.ndarray,
-        events_curr: np.ndarray,
+        window: EventWindow,
         sensor_size: tuple[int, int],
-        t_start_us: int | None = None,
-        window_us: int = 100_000,
         iters: int | None = None,
         input_scale: float = 1.0,
     ) -> Motion3D:
-        """3D motion of the window `[t0, t0 + window_us)` given the events of it and of the one before.
+        """3D motion of `window` (`[t0, t0 + window_us)`) given its events and those of the one before.
 
-        t_start_us (t0) defaults to the first event of `events_curr` (or 0 when there is none).
+        t0 (`window.t_start_us`) None: the first event of `events_curr` (or 0 when there is none).
         input_scale in (0, 1] runs the network on event coordinates scaled by it (faster); outputs are
         upsampled back to `sensor_size` (bilinear, knots/weights nearest) and displacements divided by it.
+        `predict(events_prev, events_curr, sensor_size, t_start_us, window_us, iters, input_scale)`
+        (`WindowPredictor`) is the same call with the window's parts as arguments.
         """
-        req = window_request(events_prev, events_curr, sensor_size, t_start_us, window_us, input_scale)
+        req = window_request(window, sensor_size, input_scale)
         inputs = prepare_inputs(req.events_prev, req.events_curr, req.size, req.t0, req.dt, self.cfg)
         batch = {k: v.to(self.device) for k, v in collate([inputs]).items()}
         with torch.inference_mode():
@@ -353,16 +352,15 @@ class WindowRequest:
     dt: int
 
 
-def window_request(
-    events_prev: np.ndarray,
-    events_curr: np.ndarray,
-    sensor_size: tuple[int, int],
-    t_start_us: int | None,
-    window_us: int,
-    input_scale: float,
-) -> WindowRequest:
-    """Check `predict`'s arguments (`PredictError`) and scale the events; t0 defaults to the first
-    event of `events_curr` (0 when there is none)."""
+def window_request(window: EventWindow, sensor_size: tuple[int, int], input_scale: float) -> WindowRequest:
+    """Check `predict_window`'s arguments (`PredictError`) and scale the events; t0 defaults to the
+    first event of `events_curr` (0 when there is none)."""
+    events_prev, events_curr, t_start_us, window_us = (
+        window.events_prev,
+        window.events_curr,
+        window.t_start_us,
+        window.window_us,
+    )
     if not 0.0 < float(input_scale) <= 1.0:
         raise PredictError(f"input_scale={input_scale}; expected in (0, 1]")
     if int(window_us) <= 0:

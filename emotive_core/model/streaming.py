@@ -37,7 +37,7 @@ from emotive_core.model.inference import (
 )
 from emotive_core.model.inputs import collate, prepare_inputs
 from emotive_core.nurbs import Trajectory
-from emotive_core.predictor import WindowPredictor
+from emotive_core.predictor import EventWindow, WindowPredictor
 
 #: Warm start off by default: measured worse for the embedded default model (docs/benchmarks.md
 #: "Streaming": EPE 2.13 warm vs 1.49 cold px); it was trained from P = 0 only, E-RAFT with warm starts.
@@ -100,7 +100,7 @@ def warm_start(state: CoarseState, s: float, degree: int) -> Tensor:
     return moved.reshape(free.shape)
 
 
-class StreamingEmotive(WindowPredictor):
+class StreamingEmotive(WindowPredictor[Motion3D]):
     """`Emotive.predict` for consecutive (or overlapping) windows, with feature reuse and warm start.
 
     Same call as `Emotive.predict` (it fits `emotive_stream.pipeline.Predictor`); one instance per
@@ -130,18 +130,15 @@ class StreamingEmotive(WindowPredictor):
         self._key, self._last = None, None
         self._cache.clear()
 
-    def predict(
+    def predict_window(
         self,
-        events_prev: np.ndarray,
-        events_curr: np.ndarray,
+        window: EventWindow,
         sensor_size: tuple[int, int],
-        t_start_us: int | None = None,
-        window_us: int = 100_000,
         iters: int | None = None,
         input_scale: float = 1.0,
     ) -> Motion3D:
-        """3D motion of `[t0, t0 + window_us)`, as `Emotive.predict` (arguments and outputs alike)."""
-        req = window_request(events_prev, events_curr, sensor_size, t_start_us, window_us, input_scale)
+        """3D motion of `window`, as `Emotive.predict_window` (arguments and outputs alike)."""
+        req = window_request(window, sensor_size, input_scale)
         t0, dt, size = req.t0, req.dt, req.size
         key = (size, dt, req.scale)
         if key != self._key:
