@@ -1,0 +1,152 @@
+"""emotive_stream's parts without ROS: inputs, the output table, stats snapshot, the worker queue."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from emotive_core.events import EVENT_DTYPE
+from emotive_stream import inputs
+from emotive_stream.outputs import OUTPUTS, OutputError, OutputOptions
+from emotive_stream.pipeline import Job, Pipeline, PipelineConfig, PipelineError
+from emotive_stream.predictors import MeanDisplacementPredictor
+from emotive_stream.worker import Worker
+from msg_adapters import images, pointcloud
+
+H, W = 6, 8
+
+
+class _Decoder:
+    """Events pass through; ROS time = 1000 x event time (us)."""
+
+    sensor_size = (H, W)
+
+    def decode(self, msg: np.ndarray) -> np.ndarray:
+        return msg
+
+    def to_ros_time_ns(self, t_us: int) -> int:
+        return 1000 * int(t_us)
+
+
+def _events(t_from: int, t_to: int, step: int = 1000) -> np.ndarray:
+    ev = np.zeros(len(range(t_from, t_to, step)), EVENT_DTYPE)
+    ev["t"] = np.arange(t_from, t_to, step)
+    ev["x"] = (ev["t"] // 10_000) % W
+    ev["y"] = 2
+    return ev
+
+
+def _pipe(**cfg: object) -> Pipeline:
+    return Pipeline(MeanDisplacementPredictor(), PipelineConfig(window_us=10_000, **cfg), _Decoder())  # type: ignore[arg-type]
+
+
+# ------------------------------------------------------------------ inputs
+def test_depth_16uc1_is_millimetres_and_zero_is_unknown() -> None:
+    mm = np.array([[0, 1500], [250, 65535]], np.uint16)
+    d = inputs.depth_image_to_metres(images.image_msg(mm, "16UC1", 0, "cam", "rosbags"))
+    assert d.dtype == np.float32 and np.isnan(d[0, 0])
+    np.testing.assert_allclose(d[[0, 1, 1], [1, 0, 1]], [1.5, 0.25, 65.535], rtol=1e-6)
+    metres = np.array([[2.0, -1.0]], np.float32)
+    m = inputs.depth_image_to_metres(images.image_msg(metres, "32FC1", 0, "", "rosbags"))
+    assert m[0, 0] == 2.0 and np.isnan(m[0, 1])
+    with pytest.raises(inputs.DepthImageError, match="expected 32FC1"):
+        inputs.depth_image_to_metres(images.image_msg(np.zeros((2, 2), np.uint8), "mono8", 0, "", "rosbags"))
+
+
+def test_camera_info_without_intrinsics_is_ignored_and_a_depth_of_another_size_refused() -> None:
+    pipe = _pipe()
+    K = np.array([[50.0, 0, 3.5], [0, 50.0, 2.5], [0, 0, 1]])
+    assert pipe.set_camera_info(images.camera_info_msg(K, (H, W), 0, "cam", "rosbags"))
+    assert not pipe.set_camera_info(images.camera_info_msg(np.zeros((3, 3)), (H, W), 0, "cam", "rosbags"))
+    pipe.feed(_events(0, 5000))  # the sensor size is known from here on
+    with pytest.raises(inputs.DepthImageError, match="depth image is 3x2, events are 8x6"):
+        pipe.set_depth_image(images.image_msg(np.ones((2, 3), np.float32), "32FC1", 0, "", "rosbags"))
+    pipe.set_depth_image(images.image_msg(np.full((H, W), 4.0, np.float32), "32FC1", 0, "", "rosbags"))
+    jobs = pipe.feed(_events(5000, 40_000))
+    assert jobs and all(j.K is not None and np.array_equal(j.K, K) for j in jobs)  # zeros did not replace K
+    assert all(j.depth is not None and (j.depth == 4.0).all() for j in jobs)
+
+
+# ------------------------------------------------------------ output table
+def test_every_output_builds_its_message_type_for_both_backends() -> None:
+    pipe = _pipe()
+    outs = [pipe.process(j) for j in pipe.feed(_events(0, 50_000))]
+    out = outs[-1]
+    for backend in ("rosbags", "rclpy"):
+        for name, output in OUTPUTS.items():
+            built = output.build(out, OutputOptions(), backend)
+            if name == "trajectory":  # the stand-in has no trajectory
+                assert built == []
+                continue
+            assert [stamp for stamp, _ in built] == [out.job.stamp_ns]
+            cls = type(built[0][1])
+            typename = getattr(cls, "__msgtype__", f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}")
+            assert typename == output.msg_type, name
+    cloud = OUTPUTS["scene_flow"].build(out, OutputOptions(scene_flow_stride=3), "rosbags")[0][1]
+    pts = pointcloud.pointcloud2_to_array(cloud)
+    assert pts.shape == (2, 3) and pts.dtype.names[3:] == ("vx_over_z", "vy_over_z", "vz_over_z")
+    np.testing.assert_array_equal(pts["x"], out.scene_flow_points["x"][::3, ::3])
+    for bad in (dict(sub_steps=0), dict(scene_flow_stride=0), dict(flow_vis_max_flow=float("nan"))):
+        with pytest.raises(OutputError):
+            OutputOptions(**bad)  # type: ignore[arg-type]
+
+
+# ------------------------------------------------------ stats and resets
+def test_stats_snapshot_is_a_copy_and_resets_are_told_once() -> None:
+    pipe = _pipe()
+    pipe.feed(_events(0, 30_000))
+    snap = pipe.stats_snapshot()
+    pipe.feed(_events(30_000, 60_000))
+    assert snap.windower.events_in == 30 and pipe.stats_snapshot().windower.events_in == 60
+    assert snap.pipeline.jobs < pipe.stats.jobs and snap.decoder.packets == 0  # no DecoderStats: zeros
+    assert pipe.new_resets() == []
+    pipe.feed(_events(0, 20_000))  # back in time: a bag loop
+    told = pipe.new_resets()
+    assert [r.reason for r in told] == ["backwards"] and pipe.new_resets() == []
+
+
+# ------------------------------------------------------------------ worker
+def _jobs(n: int) -> list[Job]:
+    pipe = _pipe()
+    jobs = pipe.feed(_events(0, (n + 2) * 10_000))
+    assert len(jobs) >= n
+    return jobs[:n]
+
+
+def test_worker_drops_the_oldest_when_full_and_survives_errors() -> None:
+    gate, seen = threading.Event(), []
+
+    def handle(job: Job) -> bool:
+        gate.wait(5.0)
+        if job.seq == 3:
+            raise RuntimeError("bad window")
+        seen.append(job.seq)
+        return job.seq != 4  # job 4: nobody subscribed
+
+    failed: list[int] = []
+    worker = Worker(handle, 2, lambda job, err: failed.append(job.seq))
+    jobs = _jobs(6)
+    worker.submit(jobs[:1], time.monotonic())
+    deadline = time.monotonic() + 5.0
+    while worker.queue and time.monotonic() < deadline:  # job 0 taken: the thread waits in handle
+        time.sleep(0.001)
+    worker.submit(jobs[1:], time.monotonic())  # 5 more into a queue of 2: jobs 1..3 dropped
+    assert [j.seq for j, _ in worker.queue] == [4, 5]
+    gate.set()
+    while not worker.idle() and time.monotonic() < deadline:
+        time.sleep(0.001)
+    c = worker.counters
+    assert (c.queued, c.dropped, c.published, c.no_subscriber, c.errors) == (6, 3, 2, 1, 0)
+    assert seen == [0, 4, 5] and failed == []
+    worker.submit([jobs[3]], time.monotonic())  # raises in handle: counted, the thread goes on
+    worker.submit([jobs[5]], time.monotonic())
+    while not worker.idle() and time.monotonic() < deadline:
+        time.sleep(0.001)
+    assert failed == [3] and worker.counters.errors == 1 and worker.thread.is_alive()
+    worker.stop()
+    assert not worker.thread.is_alive()
+    with pytest.raises(PipelineError, match="queue_size"):
+        Worker(handle, 0, lambda job, err: None)
