@@ -123,9 +123,9 @@ class EmotiveNode(Node):
         )
         self._feed_lock, self.worker = self.stream.lock, self.stream.worker
         self.counters = self.worker.counters
-        self.intake = EventIntake(
-            EVENT_QOS.depth, self._on_events, self.stream.bad_packet, self.stream.counters
-        )
+        self._on_events, self._poll_subscribers = self.stream.on_events, self.stream.poll_subscribers
+        stream = self.stream
+        self.intake = EventIntake(EVENT_QOS.depth, stream.on_events, stream.bad_packet, stream.counters)
         self._poll_subscribers()
         self.create_timer(0.1, self._poll_subscribers)
         self.event_watch = EventTypeWatch(
@@ -257,12 +257,6 @@ class EmotiveNode(Node):
 
     def _any_subscriber(self) -> bool:
         return self.outputs.any_subscriber()
-
-    def _poll_subscribers(self) -> None:
-        self.stream.poll_subscribers()
-
-    def _on_events(self, msg: Any, received: float | None = None) -> None:
-        self.stream.on_events(msg, received)
 
     def idle(self) -> bool:
         """True when no packet waits (in the subscription or the inbox) and no window is queued or
