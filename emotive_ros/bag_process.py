@@ -20,7 +20,6 @@ import argparse
 import sys
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
 
 from emotive_ros.bag_convert import DEFAULT_GT_PREFIX, gt_topics
 from emotive_ros.process_options import (
@@ -35,6 +34,7 @@ from emotive_ros.topic_names import check_namespace, output_topics, topic_namesp
 from emotive_stream.gt_matching import GtEvaluator
 from emotive_stream.offline import OfflineRun
 from emotive_stream.outputs import OUTPUT_NAMES, OUTPUTS, OutputOptions
+from emotive_stream.pipeline import PipelineConfig, Predictor
 from emotive_stream.report import report_paths, write_report
 
 __all__ = ["add_process", "process_bag", "run_process"]  # options and results: emotive_ros.process_options
@@ -42,10 +42,10 @@ __all__ = ["add_process", "process_bag", "run_process"]  # options and results: 
 def process_bag(
     inp: str | Path,
     out: str | Path,
-    config: Any = None,
+    config: PipelineConfig | None = None,
     options: ProcessOptions | None = None,
     *,
-    predictor: Any = None,
+    predictor: Predictor | None = None,
     checkpoint: str = "",
     device: str = "cpu",
     force: bool = False,
@@ -62,7 +62,7 @@ def process_bag(
     """
     from tqdm import tqdm
 
-    from emotive_stream.pipeline import Pipeline, PipelineConfig
+    from emotive_stream.pipeline import Pipeline
     from emotive_stream.predictors import load_predictor
     from msg_adapters.bags import (
         BagError,

@@ -18,6 +18,7 @@ from collections.abc import Callable
 from typing import Any
 
 from rclpy.callback_groups import CallbackGroup
+from rclpy.subscription import Subscription
 
 from emotive_stream.live import IntakeCounters
 
@@ -59,7 +60,7 @@ class EventIntake:
     ) -> None:
         self.counters = counters  # inbox_dropped counted here
         self.group = TakenByTheDecodeThread()
-        self.sub: Any = None  # the rclpy event subscription
+        self.sub: Subscription | None = None  # the event subscription
         self.sub_lock = threading.Lock()  # `sub`: taken from vs created / destroyed
         self.inbox: deque[tuple[Any, float]] = deque(maxlen=depth)
         self.decoding = False

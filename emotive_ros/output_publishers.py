@@ -7,6 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from emotive_stream.outputs import OUTPUTS, OutputOptions
@@ -30,7 +31,7 @@ class OutputPublishers:
 
     def __init__(self, node: Node, options: OutputOptions, warn_once: Callable[[str, str], None]) -> None:
         self.options, self._warn_once = options, warn_once
-        self.pubs: dict[str, Any] = {}
+        self.pubs: dict[str, Publisher] = {}
         k = options.sub_steps
         for name, output in OUTPUTS.items():
             qos = OUTPUT_QOS

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from emotive_core.errors import EmotiveError
-from emotive_stream.pipeline import WindowOutput
+from emotive_stream.pipeline import TrajectoryLike, WindowOutput
 from msg_adapters import images, pointcloud
 from msg_adapters.images import Backend
 
@@ -127,7 +127,7 @@ def _trajectory(out: WindowOutput, opts: OutputOptions, backend: Backend) -> lis
     from msg_adapters.trajectory import trajectory_msg
 
     m = out.motion
-    if getattr(m, "control_points", None) is None:
+    if not isinstance(m, TrajectoryLike):
         return []
     dt_us = out.job.window.window_us
     t0_ns = out.job.stamp_ns - dt_us * 1000

@@ -21,7 +21,7 @@ import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -43,7 +43,9 @@ __all__ = [
     "PipelineConfig",
     "PipelineError",
     "PipelineStats",
+    "EventDecoder",
     "Predictor",
+    "TrajectoryLike",
     "SensorSizeLimitError",
     "StreamStats",
     "WindowOutput",
@@ -70,6 +72,24 @@ class MotionLike(Protocol):
 
     flow: Any  # [2, H, W] px over the window (torch or numpy)
     motion_in_depth: Any  # [H, W], Z1 / Z0
+
+
+@runtime_checkable
+class TrajectoryLike(Protocol):
+    """A motion that carries its per-pixel trajectory (`Motion3D` does; the stand-in does not)."""
+
+    control_points: np.ndarray  # [N, 2, H, W] px
+    knots: np.ndarray  # [N + p + 1, H, W]
+    weights: np.ndarray  # [N, H, W]
+    degree: int
+
+
+class EventDecoder(Protocol):
+    """What the pipeline needs of a decoder (`msg_adapters.events.PacketDecoder` fits; it may also
+    have `sensor_size` (H, W) and `stats`, read when present)."""
+
+    def decode(self, msg: Any) -> np.ndarray: ...  # EVENT_DTYPE
+    def to_ros_time_ns(self, t_us: int) -> int: ...
 
 
 class Predictor(Protocol):
@@ -152,7 +172,7 @@ class WindowOutput:
     motion_in_depth: np.ndarray  # float32 [H, W], Z1 / Z0
     empty: bool  # True: no events in the window; zero motion, the model was not run
     inference_s: float  # seconds spent in predict (0 for empty windows)
-    motion: Any = None  # the predictor's full result (Motion3D: trajectory, flow_at); None if empty
+    motion: MotionLike | None = None  # the predictor's full result (Motion3D: trajectory); None if empty
     _steps: dict[int, list[tuple[int, np.ndarray, np.ndarray]]] = field(
         default_factory=dict, init=False, repr=False, compare=False
     )
@@ -277,7 +297,7 @@ def _default_decoder_type() -> type:
     return PacketDecoder
 
 
-def _default_decoder() -> Any:
+def _default_decoder() -> EventDecoder:
     from msg_adapters.events import PacketDecoder
 
     return PacketDecoder()
@@ -292,7 +312,7 @@ class Pipeline:
     """
 
     def __init__(
-        self, predictor: Predictor, config: PipelineConfig | None = None, decoder: Any = None
+        self, predictor: Predictor, config: PipelineConfig | None = None, decoder: EventDecoder | None = None
     ) -> None:
         self.predictor = predictor
         self.config = config or PipelineConfig()
