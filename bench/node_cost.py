@@ -32,9 +32,9 @@ def main() -> None:
     args = ap.parse_args()
     from event_camera_msgs.msg import EventPacket
 
+    from emotive_stream.outputs import OUTPUTS, OutputOptions
     from emotive_stream.pipeline import Pipeline, PipelineConfig
     from emotive_stream.predictors import MeanDisplacementPredictor
-    from msg_adapters import images, pointcloud
     from msg_adapters.images import header
 
     packets = synth_packets(args.rate, args.seconds)
@@ -53,6 +53,8 @@ def main() -> None:
     ]
     stages = ("decode+window", "predict", "flow", "motion_in_depth", "flow_vis", "mid_vis", "scene_flow")
 
+    options = OutputOptions()
+
     def one_pass(times: dict[str, list[float]] | None) -> None:
         pipe = Pipeline(MeanDisplacementPredictor(), PipelineConfig(window_us=100_000))
         acc = 0.0
@@ -61,22 +63,14 @@ def main() -> None:
             jobs = pipe.feed(m)
             acc += time.thread_time() - t
             for job in jobs:
-                s, f = job.stamp_ns, job.frame_id
                 marks = [("decode+window", acc)]
                 acc = 0.0
                 t = time.thread_time()
                 out = pipe.process(job)
                 marks.append(("predict", time.thread_time() - t))
-                builders = (
-                    ("flow", images.flow_msg, "flow"),
-                    ("motion_in_depth", images.motion_in_depth_msg, "motion_in_depth"),
-                    ("flow_vis", images.flow_bgr8_msg, "flow"),
-                    ("mid_vis", images.motion_in_depth_bgr8_msg, "motion_in_depth"),
-                    ("scene_flow", pointcloud.scene_flow_msg, "scene_flow_points"),
-                )
-                for name, build, field in builders:
+                for name in stages[2:]:  # the node's output table, as the node builds them
                     t = time.thread_time()
-                    build(getattr(out, field), s, f)
+                    OUTPUTS[name].build(out, options, "rclpy")
                     marks.append((name, time.thread_time() - t))
                 if times is not None:
                     for name, v in marks:
