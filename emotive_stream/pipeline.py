@@ -93,9 +93,8 @@ class EventDecoder(Protocol):
 
 
 class Predictor(Protocol):
-    """The model interface: one window in, its motion out (`emotive_core.model.inference.Emotive`
-    and `StreamingEmotive` fit; `emotive_core.model.inference.WindowPredictor` gives it to a class
-    with the five-argument `predict`)."""
+    """The model interface: one window in, its motion out (`emotive_core.predictor.WindowPredictor`:
+    `Emotive`, `StreamingEmotive` and the stand-in `MeanDisplacementPredictor` fit)."""
 
     def predict_window(
         self, window: Window, sensor_size: tuple[int, int], iters: int | None = None, input_scale: float = 1.0

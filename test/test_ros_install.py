@@ -96,7 +96,7 @@ def test_package_xml_declares_every_import_of_the_node() -> None:
     import json
 
     files = [Path(f) for f in json.loads(r.stdout.splitlines()[-1])]
-    own_tops = {"emotive_core", "emotive_ros", "msg_adapters"}
+    own_tops = {"emotive_core", "emotive_stream", "emotive_ros", "msg_adapters"}
     # the package's own modules (a venv inside the checkout holds third-party ones)
     own = [f for f in files if any(ROOT / t in f.parents for t in own_tops) and f.suffix == ".py"]
     assert any(f.name == "node.py" for f in own)
