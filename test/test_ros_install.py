@@ -30,6 +30,7 @@ PACKAGE_FILES = (
     "config",
     "launch",
     "emotive_core",
+    "emotive_stream",
     "emotive_ros",
     "msg_adapters",
 )
