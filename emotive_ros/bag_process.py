@@ -1,17 +1,11 @@
 """`emotive-bag process IN OUT`: run EMoTive over a bag offline and write the node's outputs (rosbags glue).
 
-Reads ROS 1 bags and rosbag2 (sqlite3 / mcap) with any supported event message type. The
-messages go, in bag order, into the same `emotive_stream.pipeline.Pipeline` as the live node
-(events -> `feed`, CameraInfo -> `set_camera_info`, depth -> `set_depth_image`), every window is
-processed (offline nothing is dropped for being late), and its outputs are built by the node's
-table (`emotive_stream.outputs.OUTPUTS`), so they equal the live node's when it keeps up. They go
-to the live node's topics `<ns>/<node_name>/<output>` (`emotive_ros.topic_names`), where `<ns>`
-is the namespace the node would run in: by default the event topic's (`/event_camera/events` ->
-`/event_camera/emotive_node/flow`), with the messages' header stamps as bag times.
-
-If the input has ground truth topics (`<gt_prefix>/flow`, `/motion_in_depth`, `/depth`, as
-written by `convert`), predictions are matched to GT by stamp (`emotive_stream.gt_matching`) and
-a metrics report is written next to the output bag: `OUT.metrics.json` and `OUT.metrics.md`.
+ROS 1 bags and rosbag2 (sqlite3 / mcap), any supported event type. The messages go, in bag order,
+into `emotive_stream.offline.OfflineRun` (the live node's pipeline and output table; every window
+is processed), so the outputs equal the live node's when it keeps up; they go to the node's topics
+`<ns>/<node_name>/<output>` (`emotive_ros.topic_names`; `<ns>` by default the event topic's). With
+GT topics (`<gt_prefix>/flow`, ... as `convert` writes them) a metrics report is written next to
+the output: `OUT.metrics.json` and `OUT.metrics.md`.
 """
 
 from __future__ import annotations

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -11,7 +13,7 @@ from emotive_stream.live import IntakeCounters
 from emotive_stream.pipeline import StreamStats
 from emotive_stream.worker import WorkerCounters
 
-__all__ = ["RECENT_S", "NodeState", "RecentTrouble", "pipeline_status"]
+__all__ = ["RECENT_S", "NodeDiagnostics", "NodeState", "RecentTrouble", "pipeline_status"]
 
 #: The diagnostics WARN level reflects drops / errors / bad packets of this many recent seconds.
 RECENT_S = 10.0
@@ -28,7 +30,6 @@ class NodeState:
     model: str  # where the weights came from
     random_init: bool
     waiting: bool  # no event subscription, or (detect mode) no publisher of its type
-    event_rate_hz: float
 
 
 class RecentTrouble:
@@ -49,11 +50,34 @@ class RecentTrouble:
         return dropped - base[0], errors - base[1], bad_packets - base[2]
 
 
+class NodeDiagnostics:
+    """The node's status over time: the event rate since the last status, the recent trouble."""
+
+    def __init__(self) -> None:
+        self._prev = (time.monotonic(), 0)  # (monotonic s, events received) at the last status
+        self._recent = RecentTrouble()
+
+    def status(
+        self, state: NodeState, stats: StreamStats, work: WorkerCounters, intake: IntakeCounters
+    ) -> DiagnosticStatus:
+        """The node's DiagnosticStatus now."""
+        now, events = time.monotonic(), stats.windower.events_in
+        rate_hz = (events - self._prev[1]) / max(now - self._prev[0], 1e-6)
+        self._prev = (now, events)
+        return pipeline_status(state, rate_hz, stats, work, intake, self._recent.update, now)
+
+
 def pipeline_status(
-    state: NodeState, stats: StreamStats, work: WorkerCounters, intake: IntakeCounters, recent: RecentTrouble,
+    state: NodeState,
+    event_rate_hz: float,
+    stats: StreamStats,
+    work: WorkerCounters,
+    intake: IntakeCounters,
+    recent: Callable[[float, int, int, int], tuple[int, int, int]],
     now: float,
 ) -> DiagnosticStatus:
-    """The node's DiagnosticStatus (`now`: monotonic s, for the recent-trouble window)."""
+    """The DiagnosticStatus of these counters; `recent(now, dropped, errors, bad_packets)` gives the
+    trouble of the recent past (`RecentTrouble.update`)."""
     ps, ws, ds = stats.pipeline, stats.windower, stats.decoder
     e2e_mean_ms = work.latency_total_s / work.published * 1e3 if work.published else 0.0
     bad_packets = intake.bad_packets + ds.bad_packets
@@ -62,7 +86,7 @@ def pipeline_status(
         "event_type": state.event_type or "(waiting for the topic)",
         "event_type_switches": str(state.event_type_switches),
         "model": state.model + (" (RANDOM INIT)" if state.random_init else ""),
-        "input_event_rate_hz": f"{state.event_rate_hz:.0f}",
+        "input_event_rate_hz": f"{event_rate_hz:.0f}",
         "events_received": str(ws.events_in),
         "windows_queued": str(work.queued),
         "windows_processed": str(ps.processed),
@@ -88,7 +112,7 @@ def pipeline_status(
         "last_error": intake.last_error or str(ds.last_error or ""),
     }
     level, message = DiagnosticStatus.OK, "running"
-    trouble = recent.update(now, work.dropped, work.errors, bad_packets)
+    trouble = recent(now, work.dropped, work.errors, bad_packets)
     if state.waiting:
         level, message = DiagnosticStatus.WARN, "waiting for the event topic"
     elif state.random_init:

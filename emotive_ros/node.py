@@ -1,24 +1,15 @@
 """`emotive_node`: events in, optical flow / motion in depth / scene flow out (rclpy glue).
 
-Decode thread (`event_intake`): take packets, decode + window (`Pipeline.feed`, cheap). Worker
-thread (`emotive_stream.worker`): the model (`Pipeline.process`) and publishing through the
-output table (`emotive_stream.outputs.OUTPUTS`), only to outputs that have subscribers. Between
-them a bounded queue that drops the OLDEST window when full (counted), so memory stays bounded.
-
-Topics: the node runs in the camera's namespace (`-r __ns:=/event_camera`, ros-event-camera
-convention); inputs are relative names, outputs private (`~/flow` is `/event_camera/emotive_node/flow`):
-    in  `event_topic` (events)   any supported event message type, BEST_EFFORT, depth 1000
-    in  `camera_info_topic` (camera_info)  sensor_msgs/CameraInfo (optional; intrinsics for scene flow)
-    in  `depth_topic`        sensor_msgs/Image 32FC1 (m) or 16UC1 (mm) (optional; metric scene flow)
-    out `~/<name>` for each output of the table (`~/flow` 32FC2, `~/motion_in_depth` 32FC1,
-        `~/scene_flow` PointCloud2, `~/flow_vis` / `~/mid_vis` bgr8, `~/trajectory` 32FC<C>),
-        `/diagnostics` DiagnosticArray (~1 Hz, `emotive_ros.diagnostics`)
-Parameters: `emotive_ros/node_params.py` (the one table; `emotive_node --help`).
+The stream itself is `emotive_stream.live.LiveStream` (decode thread: `event_intake`; worker: the
+model and the output table, behind a bounded queue that drops the oldest window). Topics, in the
+camera's namespace (`-r __ns:=/event_camera`): in `event_topic` (any supported event type, best
+effort), `camera_info_topic` (CameraInfo, optional), `depth_topic` (Image 32FC1 m / 16UC1 mm,
+optional); out `~/<name>` for each output of `emotive_stream.outputs.OUTPUTS` (published only
+while subscribed) and `/diagnostics` (~1 Hz). Parameters: `emotive_ros/node_params.py`.
 """
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import rclpy
@@ -37,7 +28,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import CameraInfo, Image
 
 from emotive_ros import node_params
-from emotive_ros.diagnostics import NodeState, RecentTrouble, pipeline_status
+from emotive_ros.diagnostics import NodeDiagnostics, NodeState
 from emotive_ros.event_intake import EventIntake
 from emotive_ros.event_type_watch import EventTypeWatch
 from emotive_ros.output_publishers import OutputPublishers
@@ -146,7 +137,7 @@ class EmotiveNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._diag_prev, self._trouble = (time.monotonic(), 0), RecentTrouble()
+        self._diag = NodeDiagnostics()
         self.create_timer(1.0, self._publish_diagnostics)
 
     def _load_model(self) -> Predictor:
@@ -265,21 +256,12 @@ class EmotiveNode(Node):
 
     def diagnostics(self) -> DiagnosticStatus:
         """The node's status: rates, counters and latencies (`emotive_ros.diagnostics`)."""
-        now = time.monotonic()
-        stats = self.pipeline.stats_snapshot()
-        t_prev, e_prev = self._diag_prev
-        self._diag_prev = (now, stats.windower.events_in)
+        w = self.event_watch
         state = NodeState(
-            name=self.get_name(),
-            event_topic=self._p("event_topic"),
-            event_type=self.event_type,
-            event_type_switches=self.event_watch.switches,
-            model=self.model_source,
-            random_init=self.random_init,
-            waiting=self.event_watch.waiting,
-            event_rate_hz=(stats.windower.events_in - e_prev) / max(now - t_prev, 1e-6),
+            self.get_name(), self._p("event_topic"), w.event_type, w.switches, self.model_source,
+            self.random_init, w.waiting,
         )
-        return pipeline_status(state, stats, self.counters, self.stream.counters, self._trouble, now)
+        return self._diag.status(state, self.pipeline.stats_snapshot(), self.counters, self.stream.counters)
 
     def _publish_diagnostics(self) -> None:
         msg = DiagnosticArray(status=[self.diagnostics()])

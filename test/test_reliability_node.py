@@ -152,10 +152,10 @@ def test_rejected_packet_is_not_also_a_seq_gap(node: Any) -> None:
 
 
 def test_diagnostics_warn_reflects_recent_past_not_a_counter(node: Any, monkeypatch: Any) -> None:
-    import emotive_ros.node as node_mod
+    import emotive_ros.diagnostics as diag_mod
 
     clock = [1000.0]
-    monkeypatch.setattr(node_mod.time, "monotonic", lambda: clock[0])
+    monkeypatch.setattr(diag_mod.time, "monotonic", lambda: clock[0])
     node.counters.dropped = 3
     assert node.diagnostics().level == WARN  # drops just happened
     for _ in range(12):  # 12 s later with no new drops: OK again
