@@ -34,7 +34,7 @@ from emotive_ros.event_type_watch import EventTypeWatch
 from emotive_ros.output_publishers import OutputPublishers
 from emotive_stream.live import LiveStream
 from emotive_stream.outputs import OutputOptions
-from emotive_stream.pipeline import Pipeline, PipelineConfig, Predictor, sensor_size_override
+from emotive_stream.pipeline import EventDecoder, Pipeline, PipelineConfig, Predictor, sensor_size_override
 from emotive_stream.predictors import load_predictor
 
 #: Event input: what the drivers publish (best effort, volatile, deep).
@@ -87,7 +87,7 @@ class EmotiveNode(Node):
         self,
         *,
         predictor: Predictor | None = None,
-        decoder: Any = None,
+        decoder: EventDecoder | None = None,
         node_name: str = "emotive_node",
         **node_kwargs: Any,
     ) -> None:
