@@ -35,6 +35,7 @@ from msg_adapters.event_types import EVENT_KINDS
 if TYPE_CHECKING:
     import argparse
 
+    from emotive_stream.outputs import OutputOptions
     from emotive_stream.pipeline import PipelineConfig
 
 __all__ = [
@@ -197,7 +198,6 @@ SETTINGS: tuple[Setting, ...] = (
         "str",
         "",
         "frame_id of ~/scene_flow (an optical frame: x right, y down, z forward); '' = frame_id",
-        front_end="node",
     ),
     Setting(
         "scene_flow_stride",
@@ -206,7 +206,6 @@ SETTINGS: tuple[Setting, ...] = (
         "~/scene_flow keeps every N-th pixel in x and y (organised H/N x W/N cloud); 1 = full",
         lo=1,
         hi=64,
-        front_end="node",
     ),
     Setting(
         "flow_vis_max_flow",
@@ -215,7 +214,6 @@ SETTINGS: tuple[Setting, ...] = (
         "~/flow_vis colour-wheel radius in px (fixed scale); 0 = each frame's own maximum",
         lo=0,
         hi=10000,
-        front_end="node",
     ),
     Setting("publish_empty", "bool", False, "windows without events: false = no output, true = zero motion"),
     Setting(
@@ -236,7 +234,6 @@ SETTINGS: tuple[Setting, ...] = (
         True,
         "stateful inference over the window stream (previous window's voxel and features reused)",
         True,
-        front_end="node",
     ),
     Setting(
         "sub_steps",
@@ -246,7 +243,6 @@ SETTINGS: tuple[Setting, ...] = (
         True,
         1,
         16,
-        front_end="node",
     ),
 )
 
@@ -537,4 +533,19 @@ def model_args(values: Mapping[str, Any]) -> ModelArgs:
         precision=str(v["precision"]),
         num_threads=int(v["num_threads"]),
         streaming=bool(v["streaming"]),
+    )
+
+
+def output_options(values: Mapping[str, Any]) -> OutputOptions:
+    """How the outputs are built (`emotive_stream.outputs.OutputOptions`) from setting values (missing
+    ones take their defaults), validated."""
+    from emotive_stream.outputs import OutputOptions
+
+    validate(values)
+    v = {**_all_defaults(), **values}
+    return OutputOptions(
+        sub_steps=int(v["sub_steps"]),
+        scene_flow_stride=int(v["scene_flow_stride"]),
+        scene_flow_frame_id=str(v["scene_flow_frame_id"]),
+        flow_vis_max_flow=float(v["flow_vis_max_flow"]),
     )

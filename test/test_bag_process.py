@@ -11,13 +11,19 @@ import numpy as np
 import pytest
 
 from emotive_core.data.h5events import EventsH5
+from emotive_core.predictor import WindowPredictor
 from emotive_ros.bag_convert import convert_carla
-from emotive_ros.bag_process import ProcessError, ProcessOptions, process_bag, report_paths
+from emotive_ros.bag_process import process_bag
 from emotive_ros.bag_tool import main as bag_main
-from emotive_stream.pipeline import Pipeline, PipelineConfig, load_predictor
+from emotive_ros.process_options import ProcessError, ProcessOptions
+from emotive_stream.pipeline import Pipeline, PipelineConfig
+from emotive_stream.predictors import load_predictor
+from emotive_stream.report import report_paths
+from emotive_stream.windows import Window
 from msg_adapters import images, pointcloud
 from msg_adapters.bags import iter_messages, open_bag
 from msg_adapters.events import PacketDecoder, stamp_to_ns
+from msg_adapters.pointcloud import SCENE_FLOW_DTYPE
 
 H, W, N_SAMPLES, DT = 32, 48, 5, 100_000
 
@@ -68,41 +74,27 @@ class _Motion:
         self.flow, self.motion_in_depth = flow, mid
 
 
-class ZeroPredictor:
+class ZeroPredictor(WindowPredictor):
     """Flow 0, motion in depth 1 everywhere."""
 
-    def predict(
-        self,
-        events_prev: np.ndarray,
-        events_curr: np.ndarray,
-        sensor_size: tuple[int, int],
-        t_start_us: int | None = None,
-        window_us: int = DT,
-        iters: int | None = None,
-        input_scale: float = 1.0,
+    def predict_window(
+        self, window: Window, sensor_size: tuple[int, int], iters: int | None = None, input_scale: float = 1.0
     ) -> _Motion:
         h, w = sensor_size
         return _Motion(np.zeros((2, h, w), np.float32), np.ones((h, w), np.float32))
 
 
-class OraclePredictor:
+class OraclePredictor(WindowPredictor):
     """The GT of the CarlaEvent3D window nearest to the requested one."""
 
     def __init__(self, seq_dir: Path) -> None:
         self.ts = np.loadtxt(seq_dir / "timestamps.txt", delimiter=",", dtype=np.int64, ndmin=2)
         self.seq_dir = seq_dir
 
-    def predict(
-        self,
-        events_prev: np.ndarray,
-        events_curr: np.ndarray,
-        sensor_size: tuple[int, int],
-        t_start_us: int | None = None,
-        window_us: int = DT,
-        iters: int | None = None,
-        input_scale: float = 1.0,
+    def predict_window(
+        self, window: Window, sensor_size: tuple[int, int], iters: int | None = None, input_scale: float = 1.0
     ) -> _Motion:
-        i = int(np.argmin(np.abs(self.ts[:, 0] - t_start_us)))
+        i = int(np.argmin(np.abs(self.ts[:, 0] - window.t_start_us)))
         z = np.load(self.seq_dir / "gt" / f"{i:06d}.npz")
         return _Motion(z["flow"].copy(), np.where(z["mid_valid"], z["mid"], 1.0).astype(np.float32))
 
@@ -122,7 +114,7 @@ def test_process_equals_the_pipeline_and_is_deterministic(carla: tuple[Path, Pat
         for conn, _, raw in r.messages(connections=conns):
             msg = r.deserialize(raw, conn.msgtype)
             if conn.topic == "/event_camera/camera_info":
-                pipe.set_intrinsics(np.reshape(msg.k, (3, 3)))
+                assert pipe.set_camera_info(msg)
                 continue
             ref += [pipe.process(job) for job in pipe.feed(msg)]
     assert len(ref) >= N_SAMPLES - 2 and s1.windows == len(ref) == s2.windows
@@ -141,8 +133,10 @@ def test_process_equals_the_pipeline_and_is_deterministic(carla: tuple[Path, Pat
             else:
                 pts = pointcloud.pointcloud2_to_array(msg)
                 assert pts.shape == (H, W)
-                for f in ("x", "y", "z", "vx", "vy", "vz"):
-                    np.testing.assert_array_equal(pts[f], res.scene_flow_points[f])
+                # no depth topic: depth-normalised, velocity fields marked as the node marks them
+                assert pts.dtype.names == ("x", "y", "z", "vx_over_z", "vy_over_z", "vz_over_z")
+                for f, ref_f in zip(pts.dtype.names, SCENE_FLOW_DTYPE.names, strict=True):
+                    np.testing.assert_array_equal(pts[f], res.scene_flow_points[ref_f])
 
 
 def _expected_windows(events: np.ndarray, dt: int = DT) -> list[tuple[int, int]]:
@@ -208,20 +202,13 @@ def test_ros1_bag_input_gives_the_same_outputs(carla: tuple[Path, Path], tmp_pat
             assert (ta, sa) == (tb, sb) and bytes(ma.data) == bytes(mb.data)
 
 
-class _MeanPredictor:
-    def predict(
-        self,
-        events_prev: np.ndarray,
-        events_curr: np.ndarray,
-        sensor_size: tuple[int, int],
-        t_start_us: int | None = None,
-        window_us: int = DT,
-        iters: int | None = None,
-        input_scale: float = 1.0,
+class _MeanPredictor(WindowPredictor):
+    def predict_window(
+        self, window: Window, sensor_size: tuple[int, int], iters: int | None = None, input_scale: float = 1.0
     ) -> _Motion:
-        from emotive_stream.pipeline import MeanDisplacementPredictor
+        from emotive_stream.predictors import MeanDisplacementPredictor
 
-        return MeanDisplacementPredictor().predict(events_prev, events_curr, sensor_size)
+        return MeanDisplacementPredictor().predict_window(window, sensor_size)
 
 
 def _gt_windows_matched(seq_dir: Path, tol_us: int = 10_000) -> list[int]:
@@ -345,3 +332,43 @@ def test_output_topics_are_the_live_nodes_in_the_event_topics_namespace(
         assert [c.topic for c in r.connections] == ["/emotive_node/flow"]
     assert bag_main(["process", str(bag), str(tmp_path / "bad"), "--namespace", "cam1", "--no-progress"]) == 2
     assert "namespace 'cam1': expected an absolute ROS namespace" in capsys.readouterr().err
+
+
+def test_gt_depth_as_the_depth_topic_gives_metric_scene_flow(
+    carla: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """`--depth-topic /gt/depth`: the GT depth feeds both the metrics and the pipeline, so the cloud
+    is metric (velocity fields vx, vy, vz: metres) at the depth's points; without it, depth-normalised."""
+    _, bag = carla
+    metric, plain = tmp_path / "metric", tmp_path / "plain"
+    for out, opts in ((metric, ProcessOptions(depth_topic="/gt/depth")), (plain, ProcessOptions())):
+        process_bag(bag, out, None, opts, predictor=ZeroPredictor(), progress=False)
+    clouds = [pointcloud.pointcloud2_to_array(m) for _, _, m in _outputs(metric)["scene_flow"]]
+    assert clouds and all(c.dtype.names[3:] == ("vx", "vy", "vz") for c in clouds)
+    assert np.nanmax(np.abs(clouds[-1]["z"] - 1.0)) > 0.1  # positions at the depth, not on Z = 1
+    plain_clouds = [pointcloud.pointcloud2_to_array(m) for _, _, m in _outputs(plain)["scene_flow"]]
+    assert all(c.dtype.names[3:] == ("vx_over_z", "vy_over_z", "vz_over_z") for c in plain_clouds)
+    assert all(np.nanmax(np.abs(c["z"] - 1.0)) == 0.0 for c in plain_clouds)
+
+
+def test_output_options_and_trajectory_offline(carla: tuple[Path, Path], tmp_path: Path) -> None:
+    """The node's output options apply offline too (one table): K sub-steps per window on flow and
+    motion in depth, a strided cloud, its frame; the stand-in predictor has no trajectory (none written)."""
+    from emotive_stream.outputs import OutputOptions
+
+    _, bag = carla
+    out = tmp_path / "opts"
+    opts = OutputOptions(sub_steps=3, scene_flow_stride=2, scene_flow_frame_id="world")
+    s = process_bag(
+        bag, out, None, ProcessOptions(outputs=("flow", "motion_in_depth", "scene_flow", "trajectory")),
+        predictor=ZeroPredictor(), progress=False, output_options=opts,
+    )
+    got = _outputs(out)
+    node = "/event_camera/emotive_node"
+    assert len(got["flow"]) == len(got["motion_in_depth"]) == 3 * s.windows > 0
+    assert s.outputs == {f"{node}/flow": 3 * s.windows, f"{node}/motion_in_depth": 3 * s.windows,
+                         f"{node}/scene_flow": s.windows, f"{node}/trajectory": 0}
+    stamps = [stamp for _, stamp, _ in got["flow"]]
+    assert stamps == sorted(stamps) and stamps[2::3] == s.stamps_ns  # the last sub-step is the window end
+    cloud = got["scene_flow"][0][2]
+    assert (cloud.height, cloud.width) == (H // 2, W // 2) and cloud.header.frame_id == "world"

@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 
 from emotive_core.events import EVENT_DTYPE
+from emotive_core.predictor import WindowPredictor
 from emotive_stream.pipeline import (
     SCENE_FLOW_DTYPE,
-    MeanDisplacementPredictor,
     Pipeline,
     PipelineConfig,
     PipelineError,
-    load_predictor,
     nominal_intrinsics,
 )
+from emotive_stream.predictors import MeanDisplacementPredictor, load_predictor
 from emotive_stream.settings import SettingError
 
 H, W = 24, 32
@@ -40,7 +40,7 @@ class _Motion:
     motion_in_depth: np.ndarray
 
 
-class Recorder:
+class Recorder(WindowPredictor):
     """Records every predict call; returns a fixed flow / motion in depth."""
 
     def __init__(self, flow: np.ndarray | None = None, mid: np.ndarray | None = None) -> None:
@@ -48,23 +48,14 @@ class Recorder:
         self.flow = np.zeros((2, H, W), np.float32) if flow is None else flow
         self.mid = np.ones((H, W), np.float32) if mid is None else mid
 
-    def predict(
-        self,
-        events_prev,
-        events_curr,
-        sensor_size,
-        t_start_us=None,
-        window_us=100_000,
-        iters=None,
-        input_scale=1.0,
-    ):
+    def predict_window(self, window, sensor_size, iters=None, input_scale=1.0):
         self.calls.append(
             dict(
-                prev=events_prev["t"].tolist(),
-                curr=events_curr["t"].tolist(),
+                prev=window.events_prev["t"].tolist(),
+                curr=window.events_curr["t"].tolist(),
                 size=sensor_size,
-                t_start=t_start_us,
-                window=window_us,
+                t_start=window.t_start_us,
+                window=window.window_us,
                 iters=iters,
                 scale=input_scale,
             )
