@@ -326,7 +326,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--unlabelled: sensor size for files without one")
     p.add_argument("--split", default="test", help="train, val or test (default test)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--iters", type=int, default=None, help="GRU refinements (default: each model's config)")
+    p.add_argument("--iterations", "--iters", dest="iters", type=int, default=0,
+                   help="GRU refinements; 0 = each model's default (as for the node and process)")
     p.add_argument("--max-samples", type=int, default=None, help="evaluate this many samples, evenly spread")
     p.add_argument("--num-vis", type=int, default=4, help="samples to draw per model (default 4)")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
@@ -349,12 +350,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         from emotive_core.data.carla import CarlaEvent3D
 
         dev = torch.device(args.device)
-        models = [load_model(spec, dev, args.iters, args.precision) for spec in args.checkpoint]
+        models = [load_model(spec, dev, args.iters or None, args.precision) for spec in args.checkpoint]
         models += [zero_baseline(b) for b in args.baseline]
         data = CarlaEvent3D(args.data, args.split)
         report = evaluate(models, data, args.out, device=dev, max_samples=args.max_samples,
                           num_vis=args.num_vis, progress=not args.no_progress,
-                          meta={"data": str(args.data), "split": args.split, "iters": args.iters})
+                          meta={"data": str(args.data), "split": args.split, "iters": args.iters or None})
     except EmotiveError as exc:
         print(f"emotive-eval: error: {exc}", file=sys.stderr)
         return 2
