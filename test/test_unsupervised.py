@@ -364,3 +364,21 @@ def test_balanced_grads_give_the_second_loss_its_share_of_the_supervised_norm() 
     c = torch.zeros(1, requires_grad=True)  # no gradient of the second loss: the supervised one alone
     add_balanced_grads([c], [torch.tensor([1.5])], share=1.0)
     assert torch.equal(c.grad, torch.tensor([1.5]))
+
+
+def test_the_deformation_term_is_zero_for_a_translation_and_one_for_a_collapse() -> None:
+    """det(I + dT/dx) - 1 by hand: a translation keeps every area (0); T(tau) = -tau (x - c) shrinks the
+    window's area by (1 - tau)^2, i.e. to a point at tau = 1: mean over DEFORM_TAUS of ((1-tau)^2 - 1)^2."""
+    from emotive_core.unsupervised.loss import DEFORM_TAUS, warp_deformation
+
+    xy, tau = _moving_dots()
+    assert float(warp_deformation(_linear_output(V, torch.tensor(1.0)), [(xy, tau)])) < 1e-10
+    out = _linear_output(V, torch.tensor(1.0))
+    grid = torch.arange(H, dtype=torch.float32), torch.arange(W, dtype=torch.float32)
+    ys, xs = torch.meshgrid(*grid, indexing="ij")
+    towards = torch.stack([(W - 1) / 2 - xs, (H - 1) / 2 - ys])  # c - x, [2, H, W]
+    knots = out.knots[0, :, 0, 0]
+    greville = torch.stack([knots[i + 1 : i + 4].mean() for i in range(out.control_points.shape[1])])
+    out.control_points = (greville[:, None, None, None] * towards[None])[None]  # T(tau) = tau (c - x)
+    want = sum(((1 - t) ** 2 - 1) ** 2 for t in DEFORM_TAUS) / len(DEFORM_TAUS)
+    assert float(warp_deformation(out, [(xy, tau)])) == pytest.approx(want, rel=1e-4)

@@ -9,7 +9,11 @@ regulariser on the control points and a motion prior on the trajectory's bend aw
 path `tau T(1)`. The same focus term is also taken for the linear warp by the flow
 at tau = 1, `T(1)`: with a per-pixel trajectory alone the warp can bend so that every event of a
 pixel lands on one point at every reference (event collapse, seen on real recordings); a linear warp
-cannot, and it ties `T(1)` to the events. See docs/design-choices.md, "Self-supervised loss".
+cannot, and it ties `T(1)` to the events. Both warps can still contract the events of a region
+into a point (event collapse, Shiba, Aoki and Gallego, Sensors 2022, "Event Collapse in Contrast
+Maximization Frameworks"): a deformation term penalises the area change of the warp, `(det(I + dT(tau)/dx)
+- 1)^2` at the event pixels, which a rigid motion keeps at 0 and a collapse drives to 1. See
+docs/design-choices.md, "Self-supervised loss".
 """
 
 from __future__ import annotations
@@ -34,6 +38,11 @@ TV_EPS = 1e-3
 #: event collapse along per-pixel trajectories; MotionPriorCMax's low-order motion prior in spirit)
 BEND_WEIGHT = 0.05
 BEND_TAUS = (0.25, 0.5, 0.75)
+#: weight of the deformation term (design choice, against event collapse; Shiba et al. 2022 found an
+#: area-deformation regulariser prevents it): a collapse costs about this much, more than the focus
+#: term can gain (at most 1); looming at |ln M| = 0.05 costs ~0.01
+DEFORM_WEIGHT = 1.0
+DEFORM_TAUS = (0.25, 0.5, 0.75, 1.0)
 
 
 def total_variation(control_points: Tensor) -> Tensor:
@@ -49,6 +58,32 @@ def trajectory_bend(output: EmotiveOutput) -> Tensor:
     at = output.trajectory().at(taus)  # [B, H, W, K, 2]
     straight = taus[:, None] * output.flow.permute(0, 2, 3, 1).unsqueeze(-2)
     return torch.sqrt(((at - straight) ** 2).sum(-1) + TV_EPS**2).mean()
+
+
+def warp_deformation(output: EmotiveOutput, events: Sequence[tuple[Tensor, Tensor]]) -> Tensor:
+    """Mean `(det J - 1)^2` of the warp `x -> x + T(tau)` at `DEFORM_TAUS`, `J = I + dT/dx` by forward
+    differences on the output grid, weighted by each pixel's events (`events[b] = (xy [N, 2], tau [N])`
+    px of the output grid): 0 for any translation, 1 where a region shrinks to a point."""
+    taus = torch.tensor(DEFORM_TAUS, dtype=output.flow.dtype, device=output.flow.device)
+    pts = output.trajectory().at(taus)  # [B, H, W, K, 2]
+    dx = pts[:, :-1, 1:] - pts[:, :-1, :-1]  # d/dx, [B, H-1, W-1, K, 2]
+    dy = pts[:, 1:, :-1] - pts[:, :-1, :-1]  # d/dy
+    det = (1 + dx[..., 0]) * (1 + dy[..., 1]) - dy[..., 0] * dx[..., 1]  # [B, H-1, W-1, K]
+    penalty = ((det - 1) ** 2).mean(-1)  # [B, H-1, W-1]
+    H, W = penalty.shape[-2:]
+    terms = []
+    for b, (xy, _) in enumerate(events):
+        with torch.no_grad():
+            ix = xy[:, 0].round().long().clamp(0, W - 1)
+            iy = xy[:, 1].round().long().clamp(0, H - 1)
+            counts = torch.zeros(H * W, dtype=penalty.dtype, device=penalty.device)
+            counts.index_add_(0, iy * W + ix, torch.ones_like(ix, dtype=penalty.dtype))
+        total = counts.sum()
+        if float(total) > 0:
+            terms.append((penalty[b].flatten() * counts).sum() / total)
+        else:
+            terms.append(penalty[b].mean() * 0.0)
+    return torch.stack(terms).mean()
 
 
 def focus_ratio(
@@ -77,6 +112,7 @@ def cmax_loss(
     taus_ref: Sequence[float] = REFERENCE_TAUS,
     tv_weight: float = TV_WEIGHT,
     bend_weight: float = BEND_WEIGHT,
+    deform_weight: float = DEFORM_WEIGHT,
 ) -> tuple[Tensor, dict[str, float]]:
     """Total self-supervised loss (scalar) and its parts for a batch: `events[b] = (xy [N, 2], tau [N])`
     of batch item `b`, coordinates in px of the output's resolution, tau in [0, 1]."""
@@ -87,10 +123,12 @@ def cmax_loss(
     ).mean()
     tv = total_variation(output.control_points)
     bend = trajectory_bend(output)
-    total = focus + float(tv_weight) * tv + float(bend_weight) * bend
+    deform = warp_deformation(output, events) if deform_weight > 0 else focus * 0.0
+    total = focus + float(tv_weight) * tv + float(bend_weight) * bend + float(deform_weight) * deform
     parts = {
         "cmax_focus": float(focus.detach()),
         "cmax_tv": float(tv.detach()),
         "cmax_bend": float(bend.detach()),
+        "cmax_deform": float(deform.detach()),
     }
     return total, parts
