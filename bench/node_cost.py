@@ -7,6 +7,12 @@ classes). CPU time (`time.thread_time`, robust to other processes' load) per win
 median over the windows after a warm-up; then the top functions by cumulative time (cProfile).
 
     .venv/bin/python bench/node_cost.py [--seconds 1.0] [--rate 5e6] [--top 25]
+
+`--trajectory SCALE` instead times the `~/trajectory` message of the embedded default model run at
+input_scale SCALE (1 iteration, the real-time profile's) on one window of these packets: the message at
+the model's grid (the node's path) against the sensor-size layout it replaced (the trajectory upsampled
+to the sensor, then packed; rebuilt here for the comparison), CPU ms (median of `--repeats`) and bytes,
+and what a reader then pays for the flow at the sensor size (decode, upsample, evaluate one tau).
 """
 
 from __future__ import annotations
@@ -29,7 +35,12 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=1.0)
     ap.add_argument("--rate", type=float, default=5e6)
     ap.add_argument("--top", type=int, default=25)
+    ap.add_argument("--trajectory", type=float, default=0.0, metavar="SCALE")
+    ap.add_argument("--repeats", type=int, default=7)
     args = ap.parse_args()
+    if args.trajectory:
+        trajectory_cost(args.rate, args.trajectory, args.repeats)
+        return
     from event_camera_msgs.msg import EventPacket
 
     from emotive_stream.outputs import OUTPUTS, OutputOptions
@@ -95,6 +106,87 @@ def main() -> None:
     prof.disable()
     print(f"\ncProfile, one pass ({n} windows), top {args.top} by cumulative time:")
     pstats.Stats(prof).sort_stats("cumulative").print_stats(args.top)
+
+
+def trajectory_cost(rate: float, scale: float, repeats: int) -> None:
+    """`~/trajectory` at the model's grid (now) against the sensor-size layout (before), same run."""
+    import dataclasses
+
+    import numpy as np
+    import torch
+    from event_camera_msgs.msg import EventPacket
+
+    from emotive_stream.outputs import OUTPUTS, OutputOptions
+    from emotive_stream.pipeline import Pipeline, PipelineConfig
+    from emotive_stream.predictors import load_predictor
+    from msg_adapters.images import header, image_msg
+    from msg_adapters.trajectory import image_to_trajectory
+
+    torch.set_num_threads(1)
+    packets = synth_packets(rate, 0.25)  # windows [1.0, 1.1) and [1.1, 1.2) s: the second has a previous one
+    pred = load_predictor("", "cpu", "fp32", streaming=False).predictor
+    pipe = Pipeline(pred, PipelineConfig(window_us=100_000, iterations=1, input_scale=scale))
+    jobs = []
+    for k, (_, data) in enumerate(packets):
+        msg = EventPacket(
+            header=header(T0_NS + k * 1_000_000, "bench"),
+            height=H,
+            width=W,
+            seq=k,
+            time_base=0,
+            encoding="evt3",
+            is_bigendian=False,
+            events=data.tobytes(),
+        )
+        jobs += pipe.feed(msg)
+    out = pipe.process(jobs[-1])
+    motion = out.motion
+    native = motion.native_trajectory  # type: ignore[union-attr]
+    opts = OutputOptions()
+
+    def fresh() -> None:  # a new motion: nothing upsampled or cached yet, as for every window
+        out.motion = dataclasses.replace(motion, native_trajectory=dataclasses.replace(native))
+
+    def old_path() -> int:  # the layout before: [H, W, 4 N + p + 3] at the sensor size
+        m = out.motion
+        ctrl, kn, w = m.control_points, m.knots, m.weights  # the upsampling (cached per motion)
+        n, p = ctrl.shape[0], m.degree
+        c = 4 * n + p + 3
+        arr = np.empty((H, W, c), np.float32)
+        arr[..., 0], arr[..., 1] = p, 0.1
+        arr[..., 2 : 2 + 2 * n] = ctrl.reshape(2 * n, H, W).transpose(1, 2, 0)
+        arr[..., 2 + 2 * n : 2 + 3 * n + p + 1] = kn.transpose(1, 2, 0)
+        arr[..., c - n :] = w.transpose(1, 2, 0)
+        return len(image_msg(arr, f"32FC{c}", 0, "bench", "rclpy").data)
+
+    def new_path() -> int:  # the node's output table
+        return len(OUTPUTS["trajectory"].build(out, opts, "rclpy")[0][1].data)
+
+    rows = []
+    for name, build in (("before: sensor size", old_path), ("after: model grid", new_path)):
+        times, size = [], 0
+        for _ in range(repeats):
+            fresh()
+            t = time.thread_time()
+            size = build()
+            times.append(time.thread_time() - t)
+        rows.append((name, statistics.median(times) * 1e3, size))
+    msg = OUTPUTS["trajectory"].build(out, opts, "rclpy")[0][1]
+    times = []
+    for _ in range(repeats):  # what the upsampling now costs a reader that wants the sensor size
+        t = time.thread_time()
+        image_to_trajectory(msg).flow_at(0.5)
+        times.append(time.thread_time() - t)
+    reader = statistics.median(times) * 1e3
+    h, w = native.grid_size
+    print(
+        f"~/trajectory per window: default model at input_scale {scale:g} ({w}x{h} grid) of {W}x{H}, "
+        f"N={native.n_ctrl}, p={native.degree}; CPU ms median of {repeats}, 1 thread"
+    )
+    print(f"  {'path':22} {'build ms':>9} {'bytes':>12}")
+    for name, ms, size in rows:
+        print(f"  {name:22} {ms:9.1f} {size:12,d}")
+    print(f"  reader (after): image_to_trajectory + flow_at(0.5) at {W}x{H}: {reader:.1f} ms")
 
 
 if __name__ == "__main__":

@@ -122,8 +122,9 @@ def _mid_vis(out: WindowOutput, opts: OutputOptions, backend: Backend) -> list[S
 
 
 def _trajectory(out: WindowOutput, opts: OutputOptions, backend: Backend) -> list[Stamped]:
-    """The window's per-pixel NURBS (docs/interfaces-trajectory.md), stamped at the window START;
-    none for a predictor without a trajectory (the stand-in) or an empty window."""
+    """The window's per-pixel NURBS on the model's grid (docs/interfaces-trajectory.md; no upsampling
+    to the sensor size here: the reader's helper does it), stamped at the window START; none for a
+    predictor without a trajectory (the stand-in) or an empty window."""
     from msg_adapters.trajectory import trajectory_msg
 
     m = out.motion
@@ -131,8 +132,7 @@ def _trajectory(out: WindowOutput, opts: OutputOptions, backend: Backend) -> lis
         return []
     dt_us = out.job.window.window_us
     t0_ns = out.job.stamp_ns - dt_us * 1000
-    frame = out.job.frame_id
-    msg = trajectory_msg(m.control_points, m.knots, m.weights, m.degree, dt_us, t0_ns, frame, backend)
+    msg = trajectory_msg(m.native_trajectory, dt_us, t0_ns, out.job.frame_id, backend)
     return [(t0_ns, msg)]
 
 

@@ -32,6 +32,7 @@ from emotive_stream.windows import EventWindower, Reset, Window, WindowerStats
 from msg_adapters.pointcloud import SCENE_FLOW_DTYPE, make_scene_flow_points
 
 if TYPE_CHECKING:
+    from emotive_core.trajectory_grid import TrajectoryGrid
     from msg_adapters.events import DecoderStats
 
 __all__ = [
@@ -77,10 +78,7 @@ class MotionLike(Protocol):
 class TrajectoryLike(Protocol):
     """A motion that carries its per-pixel trajectory (`Motion3D` does; the stand-in does not)."""
 
-    control_points: np.ndarray  # [N, 2, H, W] px
-    knots: np.ndarray  # [N + p + 1, H, W]
-    weights: np.ndarray  # [N, H, W]
-    degree: int
+    native_trajectory: TrajectoryGrid  # on the model's grid, with its scale and the sensor size
 
 
 class EventDecoder(Protocol):

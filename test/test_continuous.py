@@ -5,13 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from tiny_model import TINY
 
-from emotive_core.model.inference import Motion3D
+from emotive_core.events import make_events
+from emotive_core.model.inference import Emotive, Motion3D
 from emotive_core.nurbs import uniform_knots_and_weights
 from emotive_core.predictor import WindowPredictor
+from emotive_core.trajectory_grid import TrajectoryGrid, TrajectoryGridError
 from emotive_stream.pipeline import Job, WindowOutput
 from emotive_stream.windows import Window
-from msg_adapters.trajectory import image_to_trajectory, trajectory_msg
+from msg_adapters.images import ImageFormatError, image_msg
+from msg_adapters.trajectory import HEAD_CHANNELS, image_to_trajectory, trajectory_msg
 
 H, W, N, P = 6, 7, 5, 3
 DT_US = 100_000
@@ -73,19 +77,11 @@ def test_sub_steps_without_a_trajectory_are_linear() -> None:
 def test_trajectory_message_round_trips(backend: str) -> None:
     motion = make_motion(1)
     t0_ns = 1_700_000_000_000_000_000
-    msg = trajectory_msg(
-        motion.control_points,
-        motion.knots,
-        motion.weights,
-        P,
-        DT_US,
-        t0_ns,
-        "cam",
-        backend,  # type: ignore[arg-type]
-    )
-    assert msg.encoding == f"32FC{4 * N + P + 3}" and (msg.height, msg.width) == (H, W)
+    msg = trajectory_msg(motion.native_trajectory, DT_US, t0_ns, "cam", backend)  # type: ignore[arg-type]
+    assert msg.encoding == f"32FC{4 * N + P + 6}" and (msg.height, msg.width) == (H, W)
     traj = image_to_trajectory(msg)
     assert traj.t0_ns == t0_ns and traj.window_s == pytest.approx(0.1)
+    assert traj.sensor_size == (H, W) and traj.native.scale == 1.0
     for tau in (0.0, 0.3, 0.5, 1.0):
         np.testing.assert_allclose(traj.flow_at(tau), motion.flow_at(tau), atol=1e-5)
     both = traj.flow_at(np.array([0.25, 0.75]))
@@ -96,16 +92,102 @@ def test_trajectory_message_round_trips(backend: str) -> None:
 
 
 def test_trajectory_layout_is_documented_order() -> None:
-    """Channel layout: [p, dt, P_1x, P_1y, .., P_Nx, P_Ny, knots, weights] (docs)."""
+    """Channel layout: [p, dt, scale, H, W, P_1x, P_1y, .., P_Nx, P_Ny, knots, weights] (docs)."""
     motion = make_motion(2)
-    msg = trajectory_msg(motion.control_points, motion.knots, motion.weights, P, DT_US, 0, "", "rosbags")
+    msg = trajectory_msg(motion.native_trajectory, DT_US, 0, "", "rosbags")
     arr = np.asarray(msg.data).view("<f4").reshape(H, W, -1)
     assert arr[2, 3, 0] == P and arr[2, 3, 1] == pytest.approx(0.1)
-    assert arr[2, 3, 2 + 2 * 4] == motion.control_points[4, 0, 2, 3]
-    assert arr[2, 3, 2 + 2 * 4 + 1] == motion.control_points[4, 1, 2, 3]
-    np.testing.assert_array_equal(arr[2, 3, 2 + 2 * N : 2 + 2 * N + N + P + 1], motion.knots[:, 2, 3])
+    assert tuple(arr[2, 3, 2:5]) == (1.0, H, W)
+    c = HEAD_CHANNELS
+    assert c == 5
+    assert arr[2, 3, c + 2 * 4] == motion.control_points[4, 0, 2, 3]
+    assert arr[2, 3, c + 2 * 4 + 1] == motion.control_points[4, 1, 2, 3]
+    np.testing.assert_array_equal(arr[2, 3, c + 2 * N : c + 2 * N + N + P + 1], motion.knots[:, 2, 3])
     np.testing.assert_array_equal(arr[2, 3, -N:], motion.weights[:, 2, 3])
-    assert torch.is_tensor(image_to_trajectory(msg).trajectory.control_points)
+    assert torch.is_tensor(image_to_trajectory(msg).trajectory().control_points)
+
+
+def _tampered(msg: object, channel: int, value: float, pixel: tuple[int, int] | None = None) -> object:
+    """`msg` (rosbags) with one head channel set to `value` (at every pixel, or at `pixel`)."""
+    arr = np.asarray(msg.data).view("<f4").reshape(msg.height, msg.width, -1).copy()  # type: ignore[attr-defined]
+    if pixel is None:
+        arr[..., channel] = value
+    else:
+        arr[pixel[0], pixel[1], channel] = value
+    return image_msg(arr, msg.encoding, 0, "", "rosbags")  # type: ignore[attr-defined]
+
+
+def test_trajectory_layout_errors_are_typed() -> None:
+    grid = make_motion(4).native_trajectory
+    msg = trajectory_msg(grid, DT_US, 0, "", "rosbags")
+    arr = np.asarray(msg.data).view("<f4").reshape(H, W, -1)
+    short = image_msg(np.ascontiguousarray(arr[..., :-1]), f"32FC{arr.shape[-1] - 1}", 0, "", "rosbags")
+    with pytest.raises(ImageFormatError, match="channels do not fit"):
+        image_to_trajectory(short)
+    with pytest.raises(ImageFormatError, match="encoding"):
+        image_to_trajectory(image_msg(arr.astype(np.float64), f"64FC{arr.shape[-1]}", 0, "", "rosbags"))
+    bad = {
+        "scale": [(2, 0.0), (2, 1.5), (2, 0.5), (2, float("nan"))],  # 0.5: a 6 x 7 grid is not 6 x 7 at 0.5
+        "sensor": [(3, 0.0), (3, H + 0.5), (4, 3.0), (4, 100.0)],  # a grid larger than / far from the sensor
+        "window": [(1, 0.0), (1, -0.1)],
+        "degree": [(0, 2.5), (0, 0.0)],
+    }
+    for cases in bad.values():
+        for channel, value in cases:
+            with pytest.raises(ImageFormatError):
+                image_to_trajectory(_tampered(msg, channel, value))
+    with pytest.raises(ImageFormatError, match="not constant"):
+        image_to_trajectory(_tampered(msg, 3, H + 1, pixel=(1, 1)))
+    with pytest.raises(ImageFormatError, match="window_us"):
+        trajectory_msg(grid, 0, 0, "", "rosbags")
+    with pytest.raises(TrajectoryGridError):
+        TrajectoryGrid(grid.control_points, grid.knots[:-1], grid.weights, P, 1.0, (H, W))
+    with pytest.raises(TrajectoryGridError, match="scale"):
+        TrajectoryGrid(grid.control_points, grid.knots, grid.weights, P, 0.5, (H, W))
+
+
+@pytest.fixture(scope="module")
+def tiny_model() -> Emotive:
+    return Emotive.from_config(dict(TINY, iters=2), seed=0)
+
+
+@pytest.mark.parametrize("scale", [1.0, 0.25])
+def test_trajectory_message_at_the_model_grid_gives_the_full_resolution_curve(
+    tiny_model: Emotive, scale: float
+) -> None:
+    """A real (tiny, random) model's message at its own grid: the helper's sensor-size curve equals
+    `Motion3D.trajectory()` / `flow_at`; at 0.25 the message is 1/16 of the pixels."""
+    size = (37, 52)
+    rng = np.random.default_rng(5)
+    n = 3000
+    t = np.sort(rng.integers(-50_000, 50_000, n))
+    ev = make_events(rng.integers(0, size[1], n), rng.integers(0, size[0], n), t, rng.integers(0, 2, n))
+    motion = tiny_model.predict(
+        ev[ev["t"] < 0], ev[ev["t"] >= 0], size, t_start_us=0, window_us=50_000, input_scale=scale
+    )
+    assert motion.scale == scale and motion.sensor_size == size
+    grid = motion.native_trajectory
+    want_grid = (int(np.ceil(size[0] * scale)), int(np.ceil(size[1] * scale)))
+    assert grid.grid_size == want_grid
+    msg = trajectory_msg(grid, 50_000, 10**18, "cam", "rosbags")
+    assert (msg.height, msg.width) == want_grid
+    traj = image_to_trajectory(msg)
+    assert traj.sensor_size == size
+    full = traj.native.upsampled()
+    np.testing.assert_array_equal(full.knots, motion.knots)
+    np.testing.assert_array_equal(full.weights, motion.weights)
+    np.testing.assert_allclose(full.control_points, motion.control_points, rtol=0, atol=1e-5)
+    taus = np.array([0.0, 0.2, 0.5, 0.9, 1.0])
+    got = traj.flow_at(taus)
+    assert got.shape == (len(taus), 2, *size)
+    for tau, flow in zip(taus, got, strict=True):
+        np.testing.assert_allclose(flow, motion.flow_at(float(tau)), rtol=0, atol=1e-5)
+    np.testing.assert_allclose(got[-1], motion.flow, rtol=0, atol=1e-4)
+    native = traj.flow_at(0.5, native=True)
+    assert native.shape == (2, *want_grid)
+    with torch.inference_mode():
+        ref = grid.trajectory().at(0.5).permute(2, 0, 1).numpy()
+    np.testing.assert_allclose(native, ref, rtol=0, atol=1e-6)
 
 
 @pytest.mark.ros

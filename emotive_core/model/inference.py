@@ -7,10 +7,8 @@ Checkpoint layout (a dict of builtins and tensors, read with `torch.load(weights
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import os
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,6 +26,7 @@ from emotive_core.model.emotive import EmotiveNet, EmotiveOutput
 from emotive_core.model.inputs import collate, prepare_inputs
 from emotive_core.nurbs import Trajectory
 from emotive_core.predictor import EventWindow, WindowPredictor
+from emotive_core.trajectory_grid import TrajectoryGrid
 
 CHECKPOINT_FORMAT = "emotive-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -41,27 +40,24 @@ class PredictError(EmotiveError):
     """Bad arguments to `Emotive.predict` (scale, window, iterations)."""
 
 
-#: control_points, knots, weights, key_times (see Motion3D)
-TrajectoryArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
-
-
 @dataclass(eq=False)
 class Motion3D:
     """Dense 3D motion over one window `[t_start_us, t_start_us + window_us)`, sensor `H x W`.
 
     flow `[2, H, W]` float32 px over the window (tau = 1); motion_in_depth `[H, W]` = Z(1)/Z(0);
-    trajectory: control_points `[N_c, 2, H, W]` px (P_1 = 0), knots `[m, H, W]`, weights `[N_c, H, W]`,
-    key_times `[N_c, H, W]`, degree; all numpy float32. The trajectory arrays are made on first use
-    (`trajectory_arrays`, cached): at a reduced input_scale their upsampling to the sensor size cost
-    more than the network (70 ms of 160 at 640x480 / 0.25) and most windows never read them.
+    `native_trajectory`: the per-pixel NURBS on the model's grid (`TrajectoryGrid`: control points px
+    of that grid, knots, weights, key times, degree, `scale` = the input_scale, the sensor size). The
+    trajectory at the sensor size (`control_points` `[N_c, 2, H, W]` px (P_1 = 0), `knots` `[m, H, W]`,
+    `weights` / `key_times` `[N_c, H, W]`; numpy float32) is upsampled from it on first use
+    (`emotive_core.trajectory_grid.upsample_trajectory`, cached): at a reduced input_scale that cost
+    more than the network (70 ms of 160 at 640x480 / 0.25) and most windows never read it.
     """
 
     flow: np.ndarray
     motion_in_depth: np.ndarray
-    degree: int
     t_start_us: int
     window_us: int
-    trajectory_arrays: Callable[[], TrajectoryArrays]
+    native_trajectory: TrajectoryGrid
 
     @classmethod
     def from_arrays(
@@ -76,43 +72,55 @@ class Motion3D:
         t_start_us: int,
         window_us: int,
     ) -> Motion3D:
-        """A Motion3D whose trajectory arrays are given."""
-        arrays = (control_points, knots, weights, key_times)
-        return cls(flow, motion_in_depth, degree, t_start_us, window_us, lambda: arrays)
+        """A Motion3D whose trajectory arrays are given at the sensor size (scale 1)."""
+        size = (int(flow.shape[-2]), int(flow.shape[-1]))
+        grid = TrajectoryGrid(control_points, knots, weights, degree, 1.0, size, key_times)
+        return cls(flow, motion_in_depth, t_start_us, window_us, grid)
 
-    @functools.cached_property
-    def _arrays(self) -> TrajectoryArrays:
-        return self.trajectory_arrays()
+    @property
+    def degree(self) -> int:
+        return int(self.native_trajectory.degree)
+
+    @property
+    def scale(self) -> float:
+        """The input_scale the model ran at: its grid's px per sensor px (1: the sensor's grid)."""
+        return float(self.native_trajectory.scale)
+
+    @property
+    def sensor_size(self) -> tuple[int, int]:
+        """(H, W)."""
+        return self.native_trajectory.sensor_size
+
+    @property
+    def _full(self) -> TrajectoryGrid:
+        return self.native_trajectory.upsampled()
 
     @property
     def control_points(self) -> np.ndarray:
         """`[N_c, 2, H, W]` px (P_1 = 0)."""
-        return self._arrays[0]
+        return self._full.control_points
 
     @property
     def knots(self) -> np.ndarray:
         """`[m, H, W]` in [0, 1]."""
-        return self._arrays[1]
+        return self._full.knots
 
     @property
     def weights(self) -> np.ndarray:
         """`[N_c, H, W]`."""
-        return self._arrays[2]
+        return self._full.weights
 
     @property
     def key_times(self) -> np.ndarray:
         """`[N_c, H, W]` in [0, 1]."""
-        return self._arrays[3]
+        keys = self._full.key_times
+        if keys is None:
+            raise PredictError("this motion carries no key times")
+        return keys
 
     def trajectory(self) -> Trajectory:
         """The per-pixel NURBS (torch, CPU) with leading dims `[H, W]`."""
-        ctrl = torch.from_numpy(self.control_points).permute(2, 3, 0, 1)
-        return Trajectory(
-            ctrl,
-            torch.from_numpy(self.weights).permute(1, 2, 0),
-            torch.from_numpy(self.knots).permute(1, 2, 0),
-            self.degree,
-        )
+        return self._full.trajectory()
 
     def flow_at(self, tau: float) -> np.ndarray:
         """Flow `T(tau)` `[2, H, W]` px from the window start to `t_start_us + tau * window_us`."""
@@ -396,7 +404,7 @@ def _scale_events(
 
 def _rescale_output(out: EmotiveOutput, size: tuple[int, int], scale: float) -> tuple[Tensor, Tensor]:
     """Flow `[B, 2, *size]` and motion in depth `[B, 1, *size]` of a low-resolution prediction, upsampled
-    (bilinear), displacements divided by `scale`; the trajectory: `_UpsampledTrajectory`."""
+    (bilinear), displacements divided by `scale`; the trajectory: `TrajectoryGrid.upsampled`."""
     return _bilinear(out.flow, size) / scale, _bilinear(out.motion_in_depth, size)
 
 
@@ -408,32 +416,23 @@ def _np32(x: Tensor) -> np.ndarray:
     return x[0].detach().float().cpu().numpy().astype(np.float32, copy=False)
 
 
-class _UpsampledTrajectory:
-    """The trajectory arrays of a prediction at `size`: control points bilinear / `scale`, knots, weights
-    and key times nearest (at `scale == 1`, as predicted)."""
-
-    def __init__(self, out: EmotiveOutput, size: tuple[int, int], scale: float) -> None:
-        self.out, self.size, self.scale = out, size, scale
-
-    def __call__(self) -> TrajectoryArrays:
-        out, size = self.out, self.size
-        ctrl, knots, weights, keys = out.control_points, out.knots, out.weights, out.key_times
-        if tuple(ctrl.shape[-2:]) != size:
-            with torch.inference_mode():
-                b, n, _, h, w = ctrl.shape
-                ctrl = _bilinear(ctrl.reshape(b, n * 2, h, w), size).reshape(b, n, 2, *size) / self.scale
-                near = (F.interpolate(x, size=size, mode="nearest") for x in (knots, weights, keys))
-                knots, weights, keys = near
-        return _np32(ctrl), _np32(knots), _np32(weights), _np32(keys)
-
-
 def _to_motion(out: EmotiveOutput, t0: int, dt: int, size: tuple[int, int], scale: float) -> Motion3D:
-    """Motion3D at the sensor `size` of a prediction made at `scale` (1: at the sensor size)."""
+    """Motion3D at the sensor `size` of a prediction made at `scale` (1: at the sensor size); its
+    trajectory stays on the model's grid (`native_trajectory`) until read at the sensor size."""
     if tuple(out.flow.shape[-2:]) != size:
         flow, mid = _rescale_output(out, size, scale)
     else:
         flow, mid = out.flow, out.motion_in_depth
-    return Motion3D(_np32(flow), _np32(mid)[0], out.degree, t0, dt, _UpsampledTrajectory(out, size, scale))
+    native = TrajectoryGrid(
+        _np32(out.control_points),
+        _np32(out.knots),
+        _np32(out.weights),
+        out.degree,
+        scale,
+        size,
+        _np32(out.key_times),
+    )
+    return Motion3D(_np32(flow), _np32(mid)[0], t0, dt, native)
 
 
 from emotive_core.model.weights import default_checkpoint, model_card  # noqa: E402  (re-exported)
