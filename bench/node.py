@@ -288,7 +288,7 @@ def main() -> None:
         nargs="*",
         default=[],
         metavar="OUTPUT",
-        help="outputs nobody subscribes to (e.g. trajectory: 32 MB per 640x480 window)",
+        help="outputs nobody subscribes to (e.g. trajectory)",
     )
     args = ap.parse_args()
     torch.set_num_threads(2)  # the default model rows: the node's own default (num_threads 0 = per core)
