@@ -7,7 +7,7 @@ two pictures per recording: the images of warped events of the middle held-back 
 adapted model / global translation) and the blurred FWL of every held-back window:
 
     emotive-adapt --checkpoint emotive_core/weights/default.pt --data REC --out out/adapt/NAME.pt \\
-        --report out/adapt/NAME.json --minutes 3 --threads 1
+        --report out/adapt/NAME.json --steps 150 --minutes 10 --threads 1
     python scripts/unlabelled_doc.py out/adapt/*.json --out docs/unlabelled.md --img docs/img
 """
 
@@ -113,7 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "",
         "Produced by `emotive-adapt` (one run per recording, the same settings for all: "
         f"{json.loads(args.reports[0].read_text())['lr']:g} learning rate, "
-        "the time budget in the command below, "
+        "150 steps each (a fixed count: the load of a shared CPU does not change the result), "
         "1 torch thread on a shared 2-core CPU) and `scripts/unlabelled_doc.py`. Each recording's last 30 % "
         "(by duration) is held back: never trained on, scored before and after in 100 ms windows. "
         "Flow-warp loss (FWL, Stoffregen et al. 2020): variance of the image of events warped to the window "
@@ -137,7 +137,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "",
         "```bash",
         "emotive-adapt --checkpoint emotive_core/weights/default.pt --data REC [--sensor-size HxW] \\",
-        "    --out out/adapt/NAME.pt --report out/adapt/NAME.json --minutes 3 --threads 1",
+        "    --out out/adapt/NAME.pt --report out/adapt/NAME.json --steps 150 --minutes 10 --threads 1",
         "python scripts/unlabelled_doc.py out/adapt/*.json --out docs/unlabelled.md --img docs/img \\",
         "    --sensor-size seq_0001_e=180x240 ...",
         "```",
