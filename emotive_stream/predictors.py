@@ -51,8 +51,10 @@ def load_predictor(
 
 
 def _load_model(checkpoint: str, device: str, precision: str) -> LoadedModel:
-    if precision not in ("fp32", "bf16"):
-        raise PipelineError(f"precision={precision!r} is not fp32 or bf16")
+    from emotive_core.model.emotive import PRECISIONS  # the core's list; checked before any loading
+
+    if precision not in PRECISIONS:
+        raise PipelineError(f"precision={precision!r} is not one of {', '.join(PRECISIONS)}")
     from pathlib import Path
 
     path = Path(checkpoint).expanduser() if checkpoint else None
