@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import os
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -349,9 +350,11 @@ class Emotive(WindowPredictor[Motion3D]):
 @dataclass(frozen=True)
 class WindowRequest:
     """A checked predict request: the events on the network's input grid `size` (H, W) (the sensor's
-    `sensor_size` scaled by `scale`), window start `t0` and length `dt` (us)."""
+    `sensor_size` scaled by `scale`), window start `t0` and length `dt` (us). The previous window's
+    events are scaled on first use (`events_prev`): a streaming predictor that reuses the previous
+    window's voxel never pays for them (~8 ms per 500 k events at 640 x 480)."""
 
-    events_prev: np.ndarray
+    raw_prev: np.ndarray
     events_curr: np.ndarray
     sensor_size: tuple[int, int]
     size: tuple[int, int]
@@ -359,10 +362,15 @@ class WindowRequest:
     t0: int
     dt: int
 
+    @cached_property
+    def events_prev(self) -> np.ndarray:
+        """The previous window's events on the input grid."""
+        return scale_events(self.raw_prev, self.sensor_size, self.scale)[0]
+
 
 def window_request(window: EventWindow, sensor_size: tuple[int, int], input_scale: float) -> WindowRequest:
-    """Check `predict_window`'s arguments (`PredictError`) and scale the events; t0 defaults to the
-    first event of `events_curr` (0 when there is none)."""
+    """Check `predict_window`'s arguments (`PredictError`) and scale the current window's events; t0
+    defaults to the first event of `events_curr` (0 when there is none)."""
     events_prev, events_curr, t_start_us, window_us = (
         window.events_prev,
         window.events_curr,
@@ -376,30 +384,31 @@ def window_request(window: EventWindow, sensor_size: tuple[int, int], input_scal
     sensor = (int(sensor_size[0]), int(sensor_size[1]))
     if t_start_us is None:
         t_start_us = int(events_curr["t"].min()) if len(events_curr) else 0
-    size = sensor
-    if input_scale != 1.0:
-        events_prev, events_curr, size = _scale_events(events_prev, events_curr, size, float(input_scale))
+    events_curr, size = scale_events(events_curr, sensor, float(input_scale))
     scale, t0, dt = float(input_scale), int(t_start_us), int(window_us)
     return WindowRequest(events_prev, events_curr, sensor, size, scale, t0, dt)
 
 
-def _scale_events(
-    prev: np.ndarray, curr: np.ndarray, size: tuple[int, int], scale: float
-) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
-    """Events with `x, y` multiplied by `scale` (floored) on a `ceil(size * scale)` sensor."""
+def scale_events(
+    events: np.ndarray, size: tuple[int, int], scale: float
+) -> tuple[np.ndarray, tuple[int, int]]:
+    """Events with `x, y` multiplied by `scale` (floored) on a `ceil(size * scale)` sensor, and that size
+    (H, W); at scale 1 the events themselves. Built field by field into a new array: copying the packed
+    13-byte records first cost twice as much."""
     small = (max(1, int(np.ceil(size[0] * scale))), max(1, int(np.ceil(size[1] * scale))))
-    out = []
-    for ev in (prev, curr):
-        ev = ev.copy()
-        for name, n_in, n_out in (("x", size[1], small[1]), ("y", size[0], small[0])):
-            c = ev[name]
-            top = max(n_in, int(c.max()) + 1 if len(c) else 0)  # coordinates past the sensor clamp too
-            # one gather from a table of the scaled coordinates (the float maths per event cost 30 ms
-            # per 500 k events at 640 x 480)
-            table = np.minimum(np.floor(np.arange(top) * scale), n_out - 1).astype(c.dtype)
-            ev[name] = table[c]
-        out.append(ev)
-    return out[0], out[1], small
+    if scale == 1.0:
+        return events, small
+    out = np.empty_like(events)
+    out["t"] = events["t"]
+    out["p"] = events["p"]
+    for name, n_in, n_out in (("x", size[1], small[1]), ("y", size[0], small[0])):
+        c = events[name]
+        top = max(n_in, int(c.max()) + 1 if len(c) else 0)  # coordinates past the sensor clamp too
+        # one gather from a table of the scaled coordinates (the float maths per event cost 30 ms
+        # per 500 k events at 640 x 480)
+        table = np.minimum(np.floor(np.arange(top) * scale), n_out - 1).astype(c.dtype)
+        out[name] = table[c]
+    return out, small
 
 
 def _rescale_output(out: EmotiveOutput, size: tuple[int, int], scale: float) -> tuple[Tensor, Tensor]:

@@ -149,9 +149,8 @@ class StreamingEmotive(WindowPredictor[Motion3D]):
             self.reset()  # a jump backwards or a gap: start cold
             self._key = key
         cached = self._cache.get(t0 - dt)
-        inputs = prepare_inputs(
-            req.events_prev, req.events_curr, size, t0, dt, self.cfg, with_prev=cached is None
-        )
+        prev = req.events_prev if cached is None else req.events_curr[:0]  # reused: never scaled
+        inputs = prepare_inputs(prev, req.events_curr, size, t0, dt, self.cfg, with_prev=cached is None)
         dev = self.model.device
         batch = {k: v.to(dev) for k, v in collate([inputs]).items()}
         fmap_prev = None

@@ -14,7 +14,7 @@ import torch
 
 from emotive_core.errors import EmotiveError
 from emotive_core.model.config import ModelConfig
-from emotive_core.model.inference import _scale_events
+from emotive_core.model.inference import scale_events
 from emotive_core.model.inputs import collate, prepare_inputs
 from emotive_core.unsupervised.loss import cmax_loss
 from emotive_core.unsupervised.score import auto_input_scale
@@ -81,7 +81,8 @@ def window_batch(
     prev, curr = window_events(rec.events, t0, window_us)
     small = (max(1, math.ceil(rec.size[0] * rec.scale)), max(1, math.ceil(rec.size[1] * rec.scale)))
     if rec.scale != 1.0:
-        prev, curr_s, small = _scale_events(prev, curr, rec.size, rec.scale)
+        prev, small = scale_events(prev, rec.size, rec.scale)
+        curr_s, _ = scale_events(curr, rec.size, rec.scale)
     else:
         curr_s = curr
     batch = collate([prepare_inputs(prev, curr_s, small, t0, window_us, cfg)])
