@@ -72,6 +72,27 @@ def synth_packets(rate_hz: float, seconds: float, seed: int = 0) -> list[tuple[n
     return out
 
 
+def packet_msgs(packets: list[tuple[np.ndarray, np.ndarray]]) -> list[object]:
+    """rclpy evt3 `EventPacket`s of `synth_packets`, packet k stamped at T0_NS + k ms."""
+    from event_camera_msgs.msg import EventPacket
+
+    from msg_adapters.images import header
+
+    return [
+        EventPacket(
+            header=header(T0_NS + k * 1_000_000, "bench"),
+            height=H,
+            width=W,
+            seq=k,
+            time_base=0,
+            encoding="evt3",
+            is_bigendian=False,
+            events=data.tobytes(),
+        )
+        for k, (_, data) in enumerate(packets)
+    ]
+
+
 def bare_forward_s(predictor, packets, runs: int) -> float:
     """Median seconds of predict() on the first two windows' events (one warm-up call)."""
     per = WINDOW_MS
@@ -116,7 +137,6 @@ def _harness(conn, rate: float, seconds: float, skip: tuple[str, ...]) -> None:
     from emotive_ros.node import EVENT_QOS
     from emotive_ros.output_publishers import OUTPUT_QOS, message_class
     from emotive_stream.outputs import OUTPUTS
-    from msg_adapters.images import header
 
     packets = synth_packets(rate, seconds)
     rclpy.init()
@@ -140,19 +160,7 @@ def _harness(conn, rate: float, seconds: float, skip: tuple[str, ...]) -> None:
     executor.add_node(helper)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
-    msgs = [
-        EventPacket(
-            header=header(T0_NS + k * 1_000_000, "bench"),
-            height=H,
-            width=W,
-            seq=k,
-            time_base=0,
-            encoding="evt3",
-            is_bigendian=False,
-            events=data.tobytes(),
-        )
-        for k, (_, data) in enumerate(packets)
-    ]
+    msgs = packet_msgs(packets)
     deadline = time.monotonic() + 20
     while time.monotonic() < deadline and not (
         pub.get_subscription_count() and subs[0].get_publisher_count()

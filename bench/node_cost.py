@@ -27,7 +27,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from node import T0_NS, H, W, synth_packets  # noqa: E402  (bench/node.py)
+from node import H, W, packet_msgs, synth_packets  # noqa: E402  (bench/node.py)
 
 
 def main() -> None:
@@ -41,27 +41,13 @@ def main() -> None:
     if args.trajectory:
         trajectory_cost(args.rate, args.trajectory, args.repeats)
         return
-    from event_camera_msgs.msg import EventPacket
 
     from emotive_stream.outputs import OUTPUTS, OutputOptions
     from emotive_stream.pipeline import Pipeline, PipelineConfig
     from emotive_stream.predictors import MeanDisplacementPredictor
-    from msg_adapters.images import header
 
     packets = synth_packets(args.rate, args.seconds)
-    msgs = [
-        EventPacket(
-            header=header(T0_NS + k * 1_000_000, "bench"),
-            height=H,
-            width=W,
-            seq=k,
-            time_base=0,
-            encoding="evt3",
-            is_bigendian=False,
-            events=data.tobytes(),
-        )
-        for k, (_, data) in enumerate(packets)
-    ]
+    msgs = packet_msgs(packets)
     stages = ("decode+window", "predict", "flow", "motion_in_depth", "flow_vis", "mid_vis", "scene_flow")
 
     options = OutputOptions()
@@ -114,12 +100,11 @@ def trajectory_cost(rate: float, scale: float, repeats: int) -> None:
 
     import numpy as np
     import torch
-    from event_camera_msgs.msg import EventPacket
 
     from emotive_stream.outputs import OUTPUTS, OutputOptions
     from emotive_stream.pipeline import Pipeline, PipelineConfig
     from emotive_stream.predictors import load_predictor
-    from msg_adapters.images import header, image_msg
+    from msg_adapters.images import image_msg
     from msg_adapters.trajectory import image_to_trajectory
 
     torch.set_num_threads(1)
@@ -127,17 +112,7 @@ def trajectory_cost(rate: float, scale: float, repeats: int) -> None:
     pred = load_predictor("", "cpu", "fp32", streaming=False).predictor
     pipe = Pipeline(pred, PipelineConfig(window_us=100_000, iterations=1, input_scale=scale))
     jobs = []
-    for k, (_, data) in enumerate(packets):
-        msg = EventPacket(
-            header=header(T0_NS + k * 1_000_000, "bench"),
-            height=H,
-            width=W,
-            seq=k,
-            time_base=0,
-            encoding="evt3",
-            is_bigendian=False,
-            events=data.tobytes(),
-        )
+    for msg in packet_msgs(packets):
         jobs += pipe.feed(msg)
     out = pipe.process(jobs[-1])
     motion = out.motion
