@@ -109,13 +109,14 @@ class EmotiveNode(Node):
             self.pipeline, int(self._p("queue_size")), self.outputs.publish, lambda: self._any_subscriber(),
             log.info, log.warning, self._warn_once,
         )
-        self._feed_lock, self.worker = self.stream.lock, self.stream.worker
+        self.worker = self.stream.worker
         self.counters = self.worker.counters
-        self._on_events, self._poll_subscribers = self.stream.on_events, self.stream.poll_subscribers
-        stream = self.stream
-        self.intake = EventIntake(EVENT_QOS.depth, stream.on_events, stream.bad_packet, stream.counters)
-        self._poll_subscribers()
-        self.create_timer(0.1, self._poll_subscribers)
+        self._on_events = self.stream.on_events  # tests feed packets here, as the decode thread does
+        self.intake = EventIntake(
+            EVENT_QOS.depth, self.stream.on_events, self.stream.bad_packet, self.stream.counters
+        )
+        self.stream.poll_subscribers()
+        self.create_timer(0.1, self.stream.poll_subscribers)
         self.event_watch = EventTypeWatch(
             self, self._p("event_topic"), self._p("event_type"), EVENT_QOS, self.intake, self.stream.restart,
             self._warn_once,
@@ -195,7 +196,7 @@ class EmotiveNode(Node):
         return SetParametersResult(successful=not reason, reason=reason)
 
     def _after_set_parameters(self, params: list[Parameter]) -> None:
-        with self._feed_lock:
+        with self.stream.lock:
             old = self.pipeline.config
             self.pipeline.reconfigure(self._config())
         if (old.window_us, old.hop_us) != (self.pipeline.config.window_us, self.pipeline.config.hop_us):
@@ -204,16 +205,7 @@ class EmotiveNode(Node):
                 f"{self.pipeline.config.hop_us or self.pipeline.config.window_us} us: windows restart"
             )
         if any(p.name == "input_scale" for p in params):
-            self._scale_logged = None
-
-    @property
-    def _scale_logged(self) -> tuple[int, int] | None:
-        """The sensor size whose input scale was last logged (None: log at the next window)."""
-        return self.stream.scale_logged
-
-    @_scale_logged.setter
-    def _scale_logged(self, size: tuple[int, int] | None) -> None:
-        self.stream.scale_logged = size
+            self.stream.scale_logged = None  # log the new scale at the next window
 
     @property
     def event_type(self) -> str:
