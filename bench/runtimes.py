@@ -59,7 +59,7 @@ from torch import Tensor, nn  # noqa: E402
 
 from emotive_core.model.emotive import EmotiveNet  # noqa: E402
 from emotive_core.model.inference import Emotive, default_checkpoint, window_request  # noqa: E402
-from emotive_core.model.inputs import collate, prepare_inputs  # noqa: E402
+from emotive_core.model.inputs import collate  # noqa: E402
 from emotive_core.predictor import EventPair  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -125,7 +125,7 @@ def window_batch(net: EmotiveNet, case: Case, seed: int, left_half: bool = False
         prev, curr = prev[prev["x"] < W // 2], curr[curr["x"] < W // 2]
     t0 = T_FIRST_US + WINDOW_MS * 1000
     req = window_request(EventPair(prev, curr, t0, WINDOW_MS * 1000), (H, W), case.scale)
-    inputs = prepare_inputs(req.events_prev, req.events_curr, req.size, req.t0, req.dt, net.cfg)
+    inputs = req.inputs(net.cfg)
     batch = collate([inputs])
     if case.stream:
         vp = batch.pop("voxel_prev")

@@ -10,7 +10,6 @@ from __future__ import annotations
 import hashlib
 import os
 from dataclasses import dataclass
-from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -24,9 +23,10 @@ from emotive_core.errors import EmotiveError
 from emotive_core.io_utils import atomic_write
 from emotive_core.model.config import ConfigError, ModelConfig, load_config
 from emotive_core.model.emotive import EmotiveNet, EmotiveOutput
-from emotive_core.model.inputs import collate, prepare_inputs
+from emotive_core.model.inputs import ModelInputs, collate, prepare_inputs
 from emotive_core.nurbs import Trajectory
 from emotive_core.predictor import EventWindow, WindowPredictor
+from emotive_core.representations import GridMap, grid_map
 from emotive_core.trajectory_grid import TrajectoryGrid
 
 CHECKPOINT_FORMAT = "emotive-checkpoint"
@@ -340,7 +340,7 @@ class Emotive(WindowPredictor[Motion3D]):
         (`WindowPredictor`) is the same call with the window's parts as arguments.
         """
         req = window_request(window, sensor_size, input_scale)
-        inputs = prepare_inputs(req.events_prev, req.events_curr, req.size, req.t0, req.dt, self.cfg)
+        inputs = req.inputs(self.cfg)
         batch = {k: v.to(self.device) for k, v in collate([inputs]).items()}
         with torch.inference_mode():
             out = self.net(batch, iters=iters, all_outputs=False)[-1]
@@ -349,34 +349,31 @@ class Emotive(WindowPredictor[Motion3D]):
 
 @dataclass(frozen=True)
 class WindowRequest:
-    """A checked predict request: the events on the network's input grid `size` (H, W) (the sensor's
-    `sensor_size` scaled by `scale`), window start `t0` and length `dt` (us). The previous window's
-    events are scaled on first use (`events_prev`): a streaming predictor that reuses the previous
-    window's voxel never pays for them (~8 ms per 500 k events at 640 x 480)."""
+    """A checked predict request: the window's events on the sensor (`sensor_size`), the network's input
+    grid `size` (H, W) at `scale` and `grid`, the map onto it (None at scale 1: the sensor's own grid), window
+    start `t0` and length `dt` (us). The representations read `grid`'s tables while they scatter the events
+    (`prepare_inputs(..., grid=req.grid)`): no scaled copy of the events is made."""
 
-    raw_prev: np.ndarray
+    events_prev: np.ndarray
     events_curr: np.ndarray
     sensor_size: tuple[int, int]
     size: tuple[int, int]
     scale: float
+    grid: GridMap | None
     t0: int
     dt: int
 
-    @cached_property
-    def events_prev(self) -> np.ndarray:
-        """The previous window's events on the input grid."""
-        return scale_events(self.raw_prev, self.sensor_size, self.scale)[0]
+    def inputs(self, cfg: ModelConfig, with_prev: bool = True) -> ModelInputs:
+        """The model inputs of this window (`prepare_inputs`; `with_prev=False`: no previous voxel)."""
+        return prepare_inputs(
+            self.events_prev, self.events_curr, self.size, self.t0, self.dt, cfg, with_prev, self.grid
+        )
 
 
 def window_request(window: EventWindow, sensor_size: tuple[int, int], input_scale: float) -> WindowRequest:
-    """Check `predict_window`'s arguments (`PredictError`) and scale the current window's events; t0
-    defaults to the first event of `events_curr` (0 when there is none)."""
-    events_prev, events_curr, t_start_us, window_us = (
-        window.events_prev,
-        window.events_curr,
-        window.t_start_us,
-        window.window_us,
-    )
+    """Check `predict_window`'s arguments (`PredictError`); t0 defaults to the first event of
+    `events_curr` (0 when there is none)."""
+    events_curr, t_start_us, window_us = window.events_curr, window.t_start_us, window.window_us
     if not 0.0 < float(input_scale) <= 1.0:
         raise PredictError(f"input_scale={input_scale}; expected in (0, 1]")
     if int(window_us) <= 0:
@@ -384,31 +381,10 @@ def window_request(window: EventWindow, sensor_size: tuple[int, int], input_scal
     sensor = (int(sensor_size[0]), int(sensor_size[1]))
     if t_start_us is None:
         t_start_us = int(events_curr["t"].min()) if len(events_curr) else 0
-    events_curr, size = scale_events(events_curr, sensor, float(input_scale))
     scale, t0, dt = float(input_scale), int(t_start_us), int(window_us)
-    return WindowRequest(events_prev, events_curr, sensor, size, scale, t0, dt)
-
-
-def scale_events(
-    events: np.ndarray, size: tuple[int, int], scale: float
-) -> tuple[np.ndarray, tuple[int, int]]:
-    """Events with `x, y` multiplied by `scale` (floored) on a `ceil(size * scale)` sensor, and that size
-    (H, W); at scale 1 the events themselves. Built field by field into a new array: copying the packed
-    13-byte records first cost twice as much."""
-    small = (max(1, int(np.ceil(size[0] * scale))), max(1, int(np.ceil(size[1] * scale))))
-    if scale == 1.0:
-        return events, small
-    out = np.empty_like(events)
-    out["t"] = events["t"]
-    out["p"] = events["p"]
-    for name, n_in, n_out in (("x", size[1], small[1]), ("y", size[0], small[0])):
-        c = events[name]
-        top = max(n_in, int(c.max()) + 1 if len(c) else 0)  # coordinates past the sensor clamp too
-        # one gather from a table of the scaled coordinates (the float maths per event cost 30 ms
-        # per 500 k events at 640 x 480)
-        table = np.minimum(np.floor(np.arange(top) * scale), n_out - 1).astype(c.dtype)
-        out[name] = table[c]
-    return out, small
+    grid = None if scale == 1.0 else grid_map(sensor, scale)
+    size = sensor if grid is None else grid.size
+    return WindowRequest(window.events_prev, events_curr, sensor, size, scale, grid, t0, dt)
 
 
 def _rescale_output(out: EmotiveOutput, size: tuple[int, int], scale: float) -> tuple[Tensor, Tensor]:

@@ -15,7 +15,7 @@ from torch import Tensor
 from emotive_core.errors import EmotiveError
 from emotive_core.events import check_sensor_size
 from emotive_core.model.config import ModelConfig
-from emotive_core.representations import density_map, event_voxel, event_voxel_and_kymograph
+from emotive_core.representations import GridMap, density_map, event_voxel, event_voxel_and_kymograph
 
 
 class InputsError(EmotiveError):
@@ -53,13 +53,15 @@ def prepare_inputs(
     window_us: int,
     cfg: ModelConfig,
     with_prev: bool = True,
+    grid: GridMap | None = None,
 ) -> ModelInputs:
     """Representations of the previous window `[t0 - dt, t0)` and the current window `[t0, t0 + dt)`.
 
     events_*: `EVENT_DTYPE` arrays (events outside their window are left out); sensor_size (H, W);
     t_start_us = t0, window_us = dt (us). The spatial branch sees both voxels, the temporal branch
     the kymograph of the current window (docs/design-choices.md, windows). with_prev=False leaves
-    `voxel_prev` None (the streaming predictor reuses the previous window's voxel).
+    `voxel_prev` None (the streaming predictor reuses the previous window's voxel). grid: the events
+    are on `grid.sensor_size` and the inputs are built on `sensor_size` = `grid.size` (input_scale).
     """
     height, width = check_sensor_size(sensor_size)
     t0, dt = int(t_start_us), int(window_us)
@@ -69,10 +71,10 @@ def prepare_inputs(
     size = (height, width)
     vp = None
     if with_prev:
-        vp = event_voxel(_in_window(events_prev, t0 - dt, t0), size, t0 - dt, t0, cfg.num_bins)
+        vp = event_voxel(_in_window(events_prev, t0 - dt, t0), size, t0 - dt, t0, cfg.num_bins, grid=grid)
     kx = ky = dens = None
     if not cfg.temporal:
-        vc = event_voxel(curr, size, t0, t0 + dt, cfg.num_bins)
+        vc = event_voxel(curr, size, t0, t0 + dt, cfg.num_bins, grid=grid)
     else:
         # one pass over the current window for its voxel, kymograph and sub-block counts
         want_counts = cfg.variant == "emotive"
@@ -85,6 +87,7 @@ def prepare_inputs(
             kymograph_bins=cfg.kymo_bins,
             sigma_bins=cfg.kymo_sigma,
             num_subblocks=cfg.num_anchors if want_counts else None,
+            grid=grid,
         )
         kx, ky = kymo.kx, kymo.ky
         if want_counts:

@@ -36,7 +36,7 @@ from emotive_core.model.inference import (
     _to_motion,
     window_request,
 )
-from emotive_core.model.inputs import collate, prepare_inputs
+from emotive_core.model.inputs import collate
 from emotive_core.nurbs import Trajectory
 from emotive_core.predictor import EventWindow, WindowPredictor
 
@@ -149,8 +149,7 @@ class StreamingEmotive(WindowPredictor[Motion3D]):
             self.reset()  # a jump backwards or a gap: start cold
             self._key = key
         cached = self._cache.get(t0 - dt)
-        prev = req.events_prev if cached is None else req.events_curr[:0]  # reused: never scaled
-        inputs = prepare_inputs(prev, req.events_curr, size, t0, dt, self.cfg, with_prev=cached is None)
+        inputs = req.inputs(self.cfg, with_prev=cached is None)
         dev = self.model.device
         batch = {k: v.to(dev) for k, v in collate([inputs]).items()}
         fmap_prev = None

@@ -23,6 +23,7 @@ import numpy as np
 
 from emotive_core.events import EVENT_DTYPE, InvalidEventsError, prepare_window
 from emotive_core.numba_kernels import KernelInt, LazyKernels, jit, readonly
+from emotive_core.representations.grid_map import GridMap, GridMapError
 
 _SPAN_MAX = 2**62  # windows longer than this (us) go the numpy way: no int64 overflow in t - t_start
 
@@ -40,10 +41,13 @@ _LAYOUT_OK = (
 # then each output takes its own tight loop over them: a loop mixing the voxel's cache-missing
 # scatter with the others runs slower than the loops one after the other.
 _CHUNK = 1024
+_NO_MAP = readonly(np.zeros(0, np.int64))  # scatter_int's xmap / ymap: the events are on the grid
 
 
 def _scatter_int_py(
     raw: np.ndarray,
+    xmap: np.ndarray,
+    ymap: np.ndarray,
     t_start: int,
     t_end: int,
     height: int,
@@ -60,7 +64,9 @@ def _scatter_int_py(
 ) -> int:
     """Integer coordinates. Returns -1, or the index of the first event failing the checks.
 
-    raw: uint8 [13 N], the bytes of an EVENT_DTYPE array. vox: float32 [B H W] flat (size 0:
+    raw: uint8 [13 N], the bytes of an EVENT_DTYPE array. xmap / ymap: int64 [2^16], each sensor
+    coordinate's column / row on the grid `height x width` (`grid_map.GridMap`; size 0: the events are
+    on that grid already). vox: float32 [B H W] flat (size 0:
     not built); kx / ky: float64 flat [(T_k + 2) W] / [(T_k + 2) H] (size 0: not built); cx /
     cy: float64 flat [N_a W] / [N_a H] (size 0: not built). vscale = (B - 1) / span,
     kscale = T_k / span (per us).
@@ -71,6 +77,7 @@ def _scatter_int_py(
     bscale = num_subblocks / span
     last_block = num_subblocks - 1
     do_vox, do_kym, do_cnt = vox.size > 0, kx.size > 0, cx.size > 0
+    mapped = xmap.size > 0
     xs = np.empty(_CHUNK, np.int64)
     ys = np.empty(_CHUNK, np.int64)
     rel = np.empty(_CHUNK, np.int64)  # t - t_start, us, in [0, span]
@@ -85,6 +92,9 @@ def _scatter_int_py(
             for k in range(8):
                 t |= np.int64(raw[o + 4 + k]) << (8 * k)
             p = np.int64(raw[o + 12])  # as uint8: a negative int8 reads > 1
+            if mapped:
+                x = xmap[x]
+                y = ymap[y]
             if x >= width or y >= height or p > 1 or t < t_start or t > t_end:
                 return start + j
             xs[j] = x
@@ -309,7 +319,7 @@ def _build() -> _Kernels:
     ev["t"] = [0, 1]
     raw = readonly(ev.view(np.uint8))
     f32, f64 = np.zeros(2, np.float32), np.zeros(6, np.float64)
-    k.scatter_int(raw, 0, 1, 1, 1, f32, 2, 1.0, f64, f64, 2.0, f64[:2], f64[:2], 2)
+    k.scatter_int(raw, _NO_MAP, _NO_MAP, 0, 1, 1, 1, f32, 2, 1.0, f64, f64, 2.0, f64[:2], f64[:2], 2)
     xy = readonly(np.zeros((2, 2), np.float64))
     k.scatter_xy(raw, xy, 0, 1, 1, 1, f32, 2, 1.0, f64, f64, 2.0, f64[:2], f64[:2], 2, np.zeros(2, np.int64))
     k.normalize(f32)
@@ -351,6 +361,7 @@ def accumulate(
     t_end: int,
     xy: np.ndarray | None,
     *,
+    grid: GridMap | None = None,
     voxel_bins: int = 0,
     kymograph_bins: int = 0,
     num_subblocks: int = 0,
@@ -361,7 +372,9 @@ def accumulate(
     exactly `EVENT_DTYPE`, odd `xy`, an empty window, a span >= 2^62 us): the caller takes
     the numpy path, whose `prepare_window` raises for bad input. Bad events found in the
     pass raise the same InvalidEventsError as `prepare_window` (it is called to word it).
-    Counts must already be checked (integers >= 1, or 0 for "not asked").
+    Counts must already be checked (integers >= 1, or 0 for "not asked"). grid: the events are on
+    `grid.sensor_size` and are scattered onto `sensor_size` = `grid.size` through its tables
+    (GridMapError with `xy`: rectified coordinates are not scaled here).
     """
     if not _LAYOUT_OK or not isinstance(events, np.ndarray):
         return None
@@ -374,6 +387,10 @@ def accumulate(
         return None
     if height <= 0 or width <= 0 or not 0 < t_end - t_start < _SPAN_MAX:
         return None
+    if grid is not None and xy is not None:
+        raise GridMapError("grid and xy are exclusive: rectified coordinates are not scaled by a grid map")
+    if grid is not None and grid.size != (height, width):
+        return None  # the numpy path's on_grid names the mismatch
     if xy is not None:
         xy = np.asarray(xy)
         if xy.ndim != 2 or xy.shape != (events.size, 2) or xy.dtype.kind != "f":
@@ -404,13 +421,15 @@ def accumulate(
     dropped = 0
     raw = readonly(np.ascontiguousarray(events).view(np.uint8))
     if xy is None:
-        bad = int(k.scatter_int(raw, t_start, t_end, height, width, *args))
+        xmap, ymap = (grid.x, grid.y) if grid is not None else (_NO_MAP, _NO_MAP)
+        bad = int(k.scatter_int(raw, xmap, ymap, t_start, t_end, height, width, *args))
     else:
         status = np.zeros(2, np.int64)
         k.scatter_xy(raw, xy, t_start, t_end, height, width, *args, status)
         bad, dropped = int(status[0]), int(status[1])
     if bad >= 0:
-        prepare_window(events, (height, width), t_start, t_end, xy)  # raises, worded as the numpy path
+        on_grid = events if grid is None else grid.apply(events)
+        prepare_window(on_grid, (height, width), t_start, t_end, xy)  # raises, worded as the numpy path
         raise InvalidEventsError(f"events[{bad}]: fails the window checks (prepare_window missed it)")
     return Accumulated(
         vox.reshape(voxel_bins, height, width) if voxel_bins else None,

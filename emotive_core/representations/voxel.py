@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from emotive_core.events import InvalidEventsError, WindowColumns, prepare_window
+from emotive_core.representations.grid_map import GridMap, on_grid
 from emotive_core.representations.jit import accumulate, normalize_inplace
 
 DEFAULT_NUM_BINS = 7  # supplementary: B = 7 bins per window
@@ -135,13 +136,14 @@ def event_voxel_and_dropped(
     num_bins: int = DEFAULT_NUM_BINS,
     normalize: bool = True,
     xy: np.ndarray | None = None,
+    grid: GridMap | None = None,
 ) -> tuple[np.ndarray, int]:
     """`event_voxel` plus the number of rectified events dropped for missing the sensor."""
     num_bins = _check_num_bins(num_bins)
-    fast = accumulate(events, sensor_size, t_start, t_end, xy, voxel_bins=num_bins)
+    fast = accumulate(events, sensor_size, t_start, t_end, xy, grid=grid, voxel_bins=num_bins)
     if fast is not None and fast.voxel is not None:
         return (normalize_inplace(fast.voxel) if normalize else fast.voxel), fast.dropped
-    cols = prepare_window(events, sensor_size, t_start, t_end, xy)
+    cols = prepare_window(on_grid(events, sensor_size, grid), sensor_size, t_start, t_end, xy)
     return voxel_from_columns(cols, num_bins, normalize), cols.dropped
 
 
@@ -153,12 +155,14 @@ def event_voxel(
     num_bins: int = DEFAULT_NUM_BINS,
     normalize: bool = True,
     xy: np.ndarray | None = None,
+    grid: GridMap | None = None,
 ) -> np.ndarray:
     """Event Voxel, float32 [B, H, W] (paper eq. 1, E-RAFT time scaling and normalisation).
 
     events: `EVENT_DTYPE` [N], every `t` in [t_start, t_end] us (order does not matter).
     sensor_size: (height, width) pixels. xy: optional rectified float [N, 2] (x, y) pixels;
     events with no bilinear weight on the grid are dropped (count: `event_voxel_and_dropped`).
-    normalize: E-RAFT's zero mean / unit std over non-zero cells.
+    normalize: E-RAFT's zero mean / unit std over non-zero cells. grid: the events are on
+    `grid.sensor_size` and the voxel is built on `sensor_size` = `grid.size` (an input scale).
     """
-    return event_voxel_and_dropped(events, sensor_size, t_start, t_end, num_bins, normalize, xy)[0]
+    return event_voxel_and_dropped(events, sensor_size, t_start, t_end, num_bins, normalize, xy, grid)[0]

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -14,8 +13,8 @@ import torch
 
 from emotive_core.errors import EmotiveError
 from emotive_core.model.config import ModelConfig
-from emotive_core.model.inference import scale_events
 from emotive_core.model.inputs import collate, prepare_inputs
+from emotive_core.representations import grid_map
 from emotive_core.unsupervised.loss import cmax_loss
 from emotive_core.unsupervised.score import auto_input_scale
 from emotive_core.unsupervised.warp import event_coordinates
@@ -79,13 +78,9 @@ def window_batch(
     """Model inputs of one window at the recording's input scale, and its events for the loss (at most
     `MAX_LOSS_EVENTS`): `xy` in px of the input grid (pixel centres: `(x + 0.5) s - 0.5`), `tau` in [0, 1]."""
     prev, curr = window_events(rec.events, t0, window_us)
-    small = (max(1, math.ceil(rec.size[0] * rec.scale)), max(1, math.ceil(rec.size[1] * rec.scale)))
-    if rec.scale != 1.0:
-        prev, small = scale_events(prev, rec.size, rec.scale)
-        curr_s, _ = scale_events(curr, rec.size, rec.scale)
-    else:
-        curr_s = curr
-    batch = collate([prepare_inputs(prev, curr_s, small, t0, window_us, cfg)])
+    grid = None if rec.scale == 1.0 else grid_map(rec.size, rec.scale)
+    size = rec.size if grid is None else grid.size
+    batch = collate([prepare_inputs(prev, curr, size, t0, window_us, cfg, grid=grid)])
     if len(curr) > MAX_LOSS_EVENTS:
         curr = curr[np.linspace(0, len(curr) - 1, MAX_LOSS_EVENTS).round().astype(np.intp)]
     xy, tau = event_coordinates(curr, t0, window_us)
