@@ -13,6 +13,10 @@ are views into it; a full segment moves its kept tail into a new one (3x the kep
 copy per event stays about 1.3 (the old re-concatenation per window copied each event about twice,
 ~17 ms per window at 5 M ev/s, bench/node_cost.py). A segment is never written below its end, so
 the views of emitted windows stay valid while the windower goes on.
+
+Each packet is first scanned once (`window_scan.scan_packet`: numba, or the numpy fallback) for
+the first time jump, whether it is in order, its latest time and its late events; the windower
+decides from that scan alone.
 """
 
 from __future__ import annotations
@@ -25,6 +29,8 @@ import numpy as np
 
 from emotive_core.errors import EmotiveError
 from emotive_core.events import EVENT_DTYPE
+from emotive_stream.window_scan import KERNELS as SCAN_KERNELS
+from emotive_stream.window_scan import Scan, scan_packet
 
 
 class WindowConfigError(EmotiveError):
@@ -94,10 +100,13 @@ class _Buffer:
     GROWTH = 3  # a new segment holds 3x the kept events
 
     def __init__(self) -> None:
-        self.data = np.empty(0, EVENT_DTYPE)
-        self.start = 0
-        self.end = 0
+        self._use(np.empty(0, EVENT_DTYPE), 0)
         self.in_order = True  # data[start:end] is sorted by t
+
+    def _use(self, data: np.ndarray, end: int) -> None:
+        """Make `data` (a new segment holding `end` events) the buffer."""
+        self.data, self.start, self.end = data, 0, end
+        self.raw = _bytes(data)  # its bytes (writable), kept: a byte view costs ~1 us
 
     def __len__(self) -> int:
         return self.end - self.start
@@ -110,15 +119,15 @@ class _Buffer:
         """Copy `events` (EVENT_DTYPE) behind the buffered ones; when the segment is full, a new one
         of GROWTH x the kept events (at most `limit`, at least what must fit)."""
         n = len(events)
-        if self.end + n > len(self.data):
-            kept = self.view()
-            need = len(kept) + n
-            fresh = np.empty(max(min(self.GROWTH * need, limit), need, self.MIN_CAPACITY), EVENT_DTYPE)
-            _bytes(fresh)[: kept.nbytes] = _bytes(kept)
-            self.data, self.start, self.end = fresh, 0, len(kept)
-        # byte copies: numpy's field-by-field copy of a structured array is ~30x slower than memcpy
         size = EVENT_DTYPE.itemsize
-        _bytes(self.data)[self.end * size : (self.end + n) * size] = _bytes(events)
+        if self.end + n > len(self.data):
+            kept = self.raw[self.start * size : self.end * size]
+            need = len(self) + n
+            fresh = np.empty(max(min(self.GROWTH * need, limit), need, self.MIN_CAPACITY), EVENT_DTYPE)
+            _bytes(fresh)[: kept.size] = kept
+            self._use(fresh, len(self))
+        # byte copies: numpy's field-by-field copy of a structured array is ~30x slower than memcpy
+        self.raw[self.end * size : (self.end + n) * size] = _bytes(events)
         self.end += n
         self.in_order = self.in_order and in_order
 
@@ -128,7 +137,7 @@ class _Buffer:
             kept = self.view()
             fresh = np.empty(len(self.data), EVENT_DTYPE)
             fresh[: len(kept)] = kept[np.argsort(kept["t"], kind="stable")]
-            self.data, self.start, self.end = fresh, 0, len(kept)
+            self._use(fresh, len(kept))
             self.in_order = True
         return self.view()
 
@@ -197,6 +206,7 @@ class EventWindower:
         self.resets: deque[Reset] = deque(maxlen=max_resets_kept)
         self.epoch = 0
         self._grid: _Grid | None = None
+        self._scan_kernel = SCAN_KERNELS.select("auto")  # None: the numpy scan
 
     # ------------------------------------------------------------------ public
     @property
@@ -227,15 +237,21 @@ class EventWindower:
         self.stats.events_in += len(events)
         out: list[Window] = []
         while len(events):
-            cut, reason, in_order = self._find_jump(events)
-            if cut > 0:
-                self._append(events[:cut], in_order)
+            t = events["t"]
+            if self._grid is None:
+                self._grid = _Grid(origin_us=int(t[0]), next_index=self.first_index, last_t_us=int(t[0]))
+            grid = self._grid
+            keep_from = self.window_bounds(grid.next_index)[0] - self.window_us
+            scan = scan_packet(
+                t, grid.last_t_us, self.backward_tolerance_us, self.max_gap_us, keep_from, self._scan_kernel
+            )
+            if scan.cut > 0:
+                self._append(events[: scan.cut], scan, keep_from)
                 out.extend(self._emit_ready())
-            if reason is None:
+            if scan.jump is None:
                 break
-            assert self._grid is not None
-            self._reset(reason, self._grid.last_t_us, int(events["t"][cut]))
-            events = events[cut:]
+            self._reset(scan.jump, grid.last_t_us, int(t[scan.cut]))
+            events = events[scan.cut :]
         return out
 
     def flush(self) -> list[Window]:
@@ -262,30 +278,6 @@ class EventWindower:
         self.stats.buffered_events = 0
 
     # ----------------------------------------------------------------- private
-    def _find_jump(self, events: np.ndarray) -> tuple[int, str | None, bool]:
-        """Index of the first event that jumps back/forward too far, why (None: no jump), and whether
-        the events before it are in order (non-decreasing and not before the latest time seen)."""
-        t = events["t"]
-        if self._grid is None:
-            self._grid = _Grid(origin_us=int(t[0]), next_index=self.first_index, last_t_us=int(t[0]))
-        last = self._grid.last_t_us
-        if last <= int(t[0]) and int(t[-1]) <= last + self.max_gap_us:  # the usual packet: after the last,
-            c = np.ascontiguousarray(t)  # within max_gap of it; sorted -> no jump (else the full test)
-            if bool((c[1:] >= c[:-1]).all()):
-                return len(events), None, True
-        running = np.maximum.accumulate(t)
-        before = np.empty_like(running)
-        before[0] = self._grid.last_t_us
-        np.maximum(running[:-1], self._grid.last_t_us, out=before[1:])
-        back = t < before - self.backward_tolerance_us
-        gap = t > before + self.max_gap_us
-        bad = np.flatnonzero(back | gap)
-        cut = len(events) if len(bad) == 0 else int(bad[0])
-        in_order = bool(np.all(t[:cut] >= before[:cut]))
-        if len(bad) == 0:
-            return cut, None, in_order
-        return cut, ("backwards" if back[cut] else "gap"), in_order
-
     def _reset(self, reason: str, last_t: int, new_t: int) -> None:
         self.epoch += 1
         self.stats.resets += 1
@@ -293,25 +285,24 @@ class EventWindower:
         self._grid = None
         self.stats.buffered_events = 0
 
-    def _append(self, events: np.ndarray, in_order: bool) -> None:
+    def _append(self, events: np.ndarray, scan: Scan, keep_from: int) -> None:
+        """Buffer `events` (the packet before its cut, `scan` of it); those before `keep_from` (us)
+        are late: counted and dropped."""
         grid = self._grid
         assert grid is not None
-        keep_from = self.window_bounds(grid.next_index)[0] - self.window_us
-        if int(events["t"][0]) < keep_from or not in_order:  # sorted chunks after the cut need no mask
-            late = events["t"] < keep_from
-            if late.any():
-                self.stats.late_dropped += int(late.sum())
-                events = events[~late]
-                if len(events) == 0:
-                    return
+        if scan.late:
+            self.stats.late_dropped += scan.late
+            if scan.late == len(events):
+                return
+            events = events[events["t"] >= keep_from]
         buf = grid.buffer
-        buf.append(events, in_order, limit=2 * self.max_buffer_events)
+        buf.append(events, scan.in_order, limit=2 * self.max_buffer_events)
         excess = len(buf) - self.max_buffer_events
         if excess > 0:  # the cap: drop the oldest by time
             self.stats.overflow_dropped += excess
             buf.sort()
             buf.drop_before(excess)
-        grid.last_t_us = max(grid.last_t_us, int(events["t"].max()))
+        grid.last_t_us = scan.t_max  # the late events are before the latest: it stays
         self.stats.buffered_events = len(buf)
 
     def _cut(self, index: int, *, partial: bool = False) -> Window:
@@ -356,8 +347,9 @@ class EventWindower:
 
 
 def _bytes(events: np.ndarray) -> np.ndarray:
-    """The bytes of a structured event array (contiguous: a copy where `events` is not)."""
-    return np.ascontiguousarray(events).view(np.uint8)
+    """The bytes of a structured event array (contiguous: a copy where `events` is not; writable
+    where `events` is). `frombuffer`: `.view(np.uint8)` of a structured array costs ~2x more."""
+    return np.frombuffer(np.ascontiguousarray(events), np.uint8)
 
 
 def _first_at_or_after(t: np.ndarray, value: int) -> int:

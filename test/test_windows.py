@@ -1,17 +1,29 @@
-"""EventWindower against hand-computed windows and a brute-force reference."""
+"""EventWindower against hand-computed windows and a brute-force reference, with either packet scan
+(numba where usable, and the numpy fallback)."""
 
 from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba_paths import numpy_path
 
 from emotive_core.events import EVENT_DTYPE
 from emotive_stream.windows import EventWindower, WindowConfigError, WindowInputError
 
 
-def ev(times: list[int] | np.ndarray, x: int = 1) -> np.ndarray:
+@pytest.fixture(scope="module", autouse=True, params=["auto", "numpy"])
+def scan_backend(request: pytest.FixtureRequest) -> Iterator[str]:
+    """Every test of this module once with the default scan (numba where usable), once with numpy."""
+    with numpy_path() if request.param == "numpy" else contextlib.nullcontext():
+        yield request.param
+
+
+def ev(times: Sequence[int] | np.ndarray, x: int = 1) -> np.ndarray:
     t = np.asarray(times, dtype=np.int64)
     out = np.zeros(len(t), EVENT_DTYPE)
     out["t"] = t
