@@ -303,7 +303,7 @@ def main() -> None:
 
     from emotive_stream import settings
     from emotive_stream.pipeline import Pipeline
-    from emotive_stream.predictors import MeanDisplacementPredictor, load_predictor
+    from emotive_stream.predictors import MeanDisplacementPredictor, load_model
 
     rt = realtime_params()
     rows = {
@@ -330,10 +330,7 @@ def main() -> None:
         name, make, params = rows[key]
         bare = float("nan")
         if make is None:  # the model rows: the node loads the model itself, as deployed
-            margs = settings.model_args({**params, "device": "cpu"})  # the schema: defaults, checks
-            loaded = load_predictor(margs.checkpoint, margs.device, margs.precision, margs.streaming)
-            if margs.num_threads:
-                torch.set_num_threads(margs.num_threads)
+            loaded = load_model(settings.model_args({**params, "device": "cpu"}))  # the schema's checks
             cfg = settings.pipeline_config(params, loaded.input_size)
             scale = Pipeline(loaded.predictor, cfg).input_scale_for((H, W))  # auto: as the node picks it
             bare = bare_forward_s(_WithIters(loaded.predictor, cfg.predictor_iters, scale), packets, 1)

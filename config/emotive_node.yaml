@@ -3,7 +3,7 @@
 #   ros2 run emotive_ros emotive_node --ros-args -r __ns:=/event_camera --params-file emotive_node.yaml
 # The key `/**:` applies to the node in any namespace and under any name (two cameras can share
 # this file); to scope it to one node write its full name instead, e.g. `/cam1/emotive_node:`.
-# Read-only parameters (topics, type, checkpoint, device, num_threads, precision, queue_size,
+# Read-only parameters (topics, type, checkpoint, device, num_threads, precision, backend, queue_size,
 # sensor_width, sensor_height) are fixed at start-up; the others can be changed at run time with `ros2 param set`.
 # Topics are relative: run the node in the camera's namespace (ros-event-camera convention).
 /**:
@@ -18,6 +18,7 @@
     device: auto                             # auto, cpu, cuda, cuda:N (cuda without CUDA is refused at start)
     num_threads: 0                           # torch CPU threads; 0 = one per core
     precision: fp32                          # fp32, or bf16 (faster on AMX / AVX512-BF16 CPUs; bench/model.py)
+    backend: torch                           # torch, or onnxruntime (the network in ONNX Runtime: CPU, fp32, streaming)
     iterations: 0                            # GRU iterations, 0 = the model's default (6)
     input_scale: auto                        # auto = the checkpoint's training size; or 0.125..1
     max_output_rate_hz: 0.0                  # outputs per second of sensor time, 0 = every window

@@ -49,13 +49,14 @@ def process_bag(
     report: bool = True,
     precision: str = "fp32",
     streaming: bool = True,
+    backend: str = "torch",
     output_options: OutputOptions | None = None,
 ) -> ProcessSummary:
     """Run the pipeline over bag `inp` and write the outputs to the mcap bag `out` (atomically).
 
     `config` is a `PipelineConfig` and `output_options` how the outputs are built (default: the
     node's defaults); `predictor` overrides the model (else `load_predictor(checkpoint, device,
-    precision, streaming)`: the embedded default or a random initialisation).
+    precision, streaming, backend)`: the embedded default or a random initialisation).
     """
     from tqdm import tqdm
 
@@ -88,7 +89,7 @@ def process_bag(
         if p.exists():
             raise ProcessError(f"{p} exists; refusing to overwrite it (pass --force)")
     if predictor is None:
-        model = load_predictor(checkpoint, device, precision, streaming)
+        model = load_predictor(checkpoint, device, precision, streaming, backend)
         predictor, source, random_init = model.predictor, model.source, model.random_init
         if cfg.model_input_size is None:  # input_scale auto: the checkpoint's training size, as the node
             cfg = dataclasses.replace(cfg, model_input_size=model.input_size)
@@ -233,6 +234,7 @@ def run_process(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         precision=margs.precision,
         streaming=margs.streaming,
+        backend=margs.backend,
         output_options=settings.output_options(values),
     )
     print(f"input      {args.inp}: {s.messages} messages on {s.event_topic} [{s.event_type}]")

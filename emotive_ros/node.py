@@ -35,7 +35,7 @@ from emotive_ros.output_publishers import OutputPublishers
 from emotive_stream import settings
 from emotive_stream.live import LiveStream
 from emotive_stream.pipeline import EventDecoder, Pipeline, PipelineConfig, Predictor
-from emotive_stream.predictors import load_predictor
+from emotive_stream.predictors import load_model
 
 #: Event input: what the drivers publish (best effort, volatile, deep).
 EVENT_QOS = QoSProfile(
@@ -139,12 +139,7 @@ class EmotiveNode(Node):
         self.create_timer(1.0, self._publish_diagnostics)
 
     def _load_model(self) -> Predictor:
-        margs = settings.model_args(self._values())  # the device checked against this machine
-        if margs.num_threads > 0:
-            import torch
-
-            torch.set_num_threads(margs.num_threads)
-        model = load_predictor(margs.checkpoint, margs.device, margs.precision, margs.streaming)
+        model = load_model(settings.model_args(self._values()))  # the device checked against this machine
         self.model_source, self.random_init = model.source, model.random_init
         self.model_input_size = model.input_size
         if model.random_init:

@@ -9,8 +9,9 @@ import numpy as np
 
 from emotive_core.predictor import EventWindow, WindowPredictor
 from emotive_stream.pipeline import MotionLike, PipelineError, Predictor
+from emotive_stream.settings import ModelArgs
 
-__all__ = ["LoadedModel", "MeanDisplacementPredictor", "load_predictor", "resolve_device"]
+__all__ = ["LoadedModel", "MeanDisplacementPredictor", "load_model", "load_predictor", "resolve_device"]
 
 
 @dataclass(frozen=True)
@@ -34,20 +35,51 @@ def resolve_device(device: str) -> str:
 
 
 def load_predictor(
-    checkpoint: str = "", device: str = "auto", precision: str = "fp32", streaming: bool = True
+    checkpoint: str = "",
+    device: str = "auto",
+    precision: str = "fp32",
+    streaming: bool = True,
+    backend: str = "torch",
 ) -> LoadedModel:
     """The EMoTive model: `checkpoint`, else the embedded default, else a random initialisation.
 
     precision: `fp32` or `bf16` (convolutions in bfloat16, several times faster on AMX / AVX512-BF16 CPUs).
     streaming: wrap it in `emotive_core.model.streaming.StreamingEmotive` (the previous window's voxel and
     features reused; the node and `emotive-bag process` both get it from here, so their outputs agree).
+    backend: `torch`, or `onnxruntime` (the network in ONNX Runtime with as many intra-op threads as torch
+    has now, `torch.get_num_threads()`; CPU, fp32 and streaming only: `emotive_core.model.onnx_backend`).
     """
+    from emotive_core.model.onnx_backend import BACKENDS, OnnxRefiner
+
+    if backend not in BACKENDS:
+        raise PipelineError(f"backend={backend!r} is not one of {', '.join(BACKENDS)}")
+    if backend == "onnxruntime":
+        if not streaming or precision != "fp32":
+            raise PipelineError("backend 'onnxruntime' runs the streaming predictor in fp32 only")
+        if resolve_device(device) != "cpu":
+            raise PipelineError(f"backend 'onnxruntime' runs on the CPU only (device {device!r})")
     loaded = _load_model(checkpoint, device, precision)
     if not streaming:
         return loaded
     from emotive_core.model.streaming import StreamingEmotive
 
-    return dataclasses.replace(loaded, predictor=StreamingEmotive(loaded.predictor))  # type: ignore[arg-type]
+    model = loaded.predictor
+    refiner = None
+    if backend == "onnxruntime":
+        import torch
+
+        refiner = OnnxRefiner(model.net, torch.get_num_threads())  # type: ignore[attr-defined]
+    return dataclasses.replace(loaded, predictor=StreamingEmotive(model, refiner=refiner))  # type: ignore[arg-type]
+
+
+def load_model(args: ModelArgs) -> LoadedModel:
+    """The model as the settings say (`emotive_stream.settings.model_args`): torch's CPU threads set first
+    (`num_threads` > 0; the onnxruntime backend takes the same count), then `load_predictor`."""
+    if args.num_threads > 0:
+        import torch
+
+        torch.set_num_threads(args.num_threads)
+    return load_predictor(args.checkpoint, args.device, args.precision, args.streaming, args.backend)
 
 
 def _load_model(checkpoint: str, device: str, precision: str) -> LoadedModel:

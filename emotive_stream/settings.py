@@ -175,6 +175,14 @@ SETTINGS: tuple[Setting, ...] = (
         True,
         choices=("fp32", "bf16"),
     ),
+    Setting(
+        "backend",
+        "str",
+        "torch",
+        "inference backend: torch, or onnxruntime (the network in ONNX Runtime: CPU, fp32, streaming)",
+        True,
+        choices=("torch", "onnxruntime"),
+    ),
     Setting("iterations", "int", 0, "GRU refinement iterations; 0 = the model's default", lo=0, hi=64),
     Setting(
         "input_scale",
@@ -519,6 +527,7 @@ class ModelArgs:
     precision: str  # fp32, bf16
     num_threads: int  # torch CPU threads; 0 = PyTorch's default
     streaming: bool  # StreamingEmotive over the window stream
+    backend: str  # torch, onnxruntime
 
 
 def model_args(values: Mapping[str, Any]) -> ModelArgs:
@@ -533,6 +542,7 @@ def model_args(values: Mapping[str, Any]) -> ModelArgs:
         precision=str(v["precision"]),
         num_threads=int(v["num_threads"]),
         streaming=bool(v["streaming"]),
+        backend=str(v["backend"]),
     )
 
 

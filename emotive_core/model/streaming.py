@@ -37,6 +37,7 @@ from emotive_core.model.inference import (
     window_request,
 )
 from emotive_core.model.inputs import collate
+from emotive_core.model.onnx_backend import BackendUnavailableError, OnnxRefiner
 from emotive_core.nurbs import Trajectory
 from emotive_core.predictor import EventWindow, WindowPredictor
 
@@ -108,13 +109,18 @@ class StreamingEmotive(WindowPredictor[Motion3D]):
     event stream, called in stream order from one thread.
     """
 
-    def __init__(self, model: Emotive, warm: bool = WARM_DEFAULT) -> None:
+    def __init__(self, model: Emotive, warm: bool = WARM_DEFAULT, refiner: OnnxRefiner | None = None) -> None:
+        """refiner: the network's last refinement run by another backend (`onnx_backend.OnnxRefiner`) instead
+        of `model.net.refine` (torch); it has no warm start (BackendUnavailableError with `warm`)."""
+        if warm and refiner is not None:
+            raise BackendUnavailableError("warm start is torch-only (the graph starts at P = 0)")
         self.model = model
         self.warm = bool(warm)
+        self.refiner = refiner
         self.stats = StreamStats()
         self._key: tuple | None = None
         self._cache: OrderedDict[int, tuple[Tensor, Tensor]] = OrderedDict()  # t0 -> (voxel, fmap)
-        self._last: tuple[int, CoarseState] | None = None
+        self._last: tuple[int, CoarseState | None] | None = None  # t0, and the state a warm start needs
 
     @property
     def cfg(self) -> ModelConfig:  # the same attribute as Emotive's
@@ -157,21 +163,26 @@ class StreamingEmotive(WindowPredictor[Motion3D]):
             batch["voxel_prev"], fmap_prev = cached
             self.stats.features_reused += 1
         warm = self.warm and self._last is not None
+        state: CoarseState | None = None
         with torch.inference_mode():
-            free0 = None
-            if warm:
-                assert self._last is not None
-                free0 = warm_start(self._last[1], (t0 - self._last[0]) / dt, self.model.net.degree)
-            outs, state = self.model.net.refine(
-                batch, iters, all_outputs=False, fmap_prev=fmap_prev, free_init=free0
-            )
-            motion = _to_motion(outs[-1], t0, dt, req.sensor_size, req.scale)
+            if self.refiner is not None:
+                out, fmap = self.refiner(batch, self.cfg.iters if iters is None else iters, fmap_prev)
+            else:
+                free0 = None
+                if warm:
+                    assert self._last is not None and self._last[1] is not None
+                    free0 = warm_start(self._last[1], (t0 - self._last[0]) / dt, self.model.net.degree)
+                outs, state = self.model.net.refine(
+                    batch, iters, all_outputs=False, fmap_prev=fmap_prev, free_init=free0
+                )
+                out, fmap = outs[-1], state.fmap
+            motion = _to_motion(out, t0, dt, req.sensor_size, req.scale)
         if warm:
             self.stats.warm += 1
         else:
             self.stats.cold += 1
         self._last = (t0, state)
-        self._cache[t0] = (batch["voxel_curr"], state.fmap)
+        self._cache[t0] = (batch["voxel_curr"], fmap)
         for start in [s for s in self._cache if s < t0 - dt + 1]:
             del self._cache[start]  # only windows that can still be a later window's previous one
         return motion
