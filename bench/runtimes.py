@@ -35,7 +35,6 @@ events everywhere, one with the right half of the sensor empty: ties in the dens
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib.util
 import os
 import platform
@@ -45,8 +44,7 @@ import sys
 import tempfile
 import time
 import traceback
-import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,11 +53,18 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
-from torch import Tensor, nn  # noqa: E402
 
 from emotive_core.model.emotive import EmotiveNet  # noqa: E402
 from emotive_core.model.inference import Emotive, default_checkpoint, window_request  # noqa: E402
 from emotive_core.model.inputs import collate  # noqa: E402
+from emotive_core.model.onnx_backend import (  # noqa: E402
+    GRAPH_OUTPUTS,
+    OPSET,
+    BackendUnavailableError,
+    RefineGraph,
+    quiet,
+)
+from emotive_core.model.onnx_backend import export_onnx as onnx_export  # noqa: E402
 from emotive_core.predictor import EventPair  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -67,10 +72,8 @@ from node import T_FIRST_US, WINDOW_MS, H, W, synth_packets  # noqa: E402  (benc
 from realtime import realtime_settings  # noqa: E402  (bench/realtime.py)
 
 RATE = 5e6  # events per second: bench/node.py's default
-OPSET = 17
-OUTPUTS = ("flow", "motion_in_depth", "control_points", "knots", "weights", "key_times")
 
-#: an output of a runtime: the arrays of OUTPUTS (+ fmap when streaming), numpy float32
+#: an output of a runtime: the arrays of GRAPH_OUTPUTS (+ fmap when streaming), numpy float32
 Run = Callable[[dict[str, np.ndarray]], list[np.ndarray]]
 
 
@@ -95,24 +98,6 @@ def cases(net: EmotiveNet) -> list[Case]:
         Case(f"{small} it{iters} stream", scale, iters, True),
         Case(f"{H}x{W} it{net.cfg.iters}", 1.0, net.cfg.iters, False),
     ]
-
-
-class Graph(nn.Module):
-    """`EmotiveNet.refine(batch, iters, all_outputs=False)` with positional tensor inputs (`names`: the
-    batch keys, `fmap_prev` first when streaming) and the last refinement's tensors as outputs."""
-
-    def __init__(self, net: EmotiveNet, iters: int, names: tuple[str, ...], stream: bool) -> None:
-        super().__init__()
-        self.net, self.iters, self.names, self.stream = net, iters, names, stream
-
-    def forward(self, *inputs: Tensor) -> tuple[Tensor, ...]:
-        batch = dict(zip(self.names, inputs, strict=True))
-        fmap_prev = batch.pop("fmap_prev", None)
-        if self.stream:  # refine checks voxel_prev's shape only: the current voxel stands in for it
-            batch["voxel_prev"] = batch["voxel_curr"]
-        outs, state = self.net.refine(batch, self.iters, all_outputs=False, fmap_prev=fmap_prev)
-        out = tuple(getattr(outs[-1], k) for k in OUTPUTS)
-        return (*out, state.fmap) if self.stream else out
 
 
 def window_batch(net: EmotiveNet, case: Case, seed: int, left_half: bool = False) -> dict[str, np.ndarray]:
@@ -151,27 +136,6 @@ def _need(*modules: str) -> None:
         raise Unavailable(f"not installed ({', '.join(missing)})")
 
 
-@contextlib.contextmanager
-def _quiet() -> Iterator[None]:
-    """Silence the exporters' prints, logs and warnings (file descriptors 1 and 2 included)."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    with open(os.devnull, "w") as null, warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        os.dup2(null.fileno(), 1)
-        os.dup2(null.fileno(), 2)
-        try:
-            yield
-        finally:
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os.dup2(saved[0], 1)
-            os.dup2(saved[1], 2)
-            for fd in saved:
-                os.close(fd)
-
-
 def _failure(stage: str, exc: BaseException) -> Unavailable:
     """A one-line reason: the exception's gist and the deepest emotive_core frame of its chain."""
     text = str(exc)
@@ -190,45 +154,36 @@ def _failure(stage: str, exc: BaseException) -> Unavailable:
     return Unavailable(f"{stage} failed: {type(exc).__name__}: {gist[:160]}{where}")
 
 
-def _register_stable_sort() -> None:
-    """`aten::sort` (both overloads, `stable=` included) -> ONNX TopK for the TorchScript exporter."""
-    from torch.onnx._internal.torchscript_exporter import symbolic_helper as sh
-
-    def sort(g, self, *args):  # the exporter's callback
-        dim, descending = args[-2:]  # sort.stable: (stable, dim, descending); sort: (dim, descending)
-        return sh._sort_helper(
-            g, self, sh._parse_arg(dim, "i"), descending=bool(sh._parse_arg(descending, "b"))
-        )
-
-    torch.onnx.register_custom_op_symbolic("aten::sort", sort, OPSET)
-
-
-def export_onnx(graph: Graph, example: dict[str, np.ndarray], path: Path, dynamo: bool) -> Path:
-    """`graph` as ONNX at `path` (inputs named as the batch, outputs as OUTPUTS); Unavailable on failure."""
-    args = tuple(torch.from_numpy(v) for v in example.values())
-    names = list(OUTPUTS) + (["fmap"] if graph.stream else [])
-    stage = "torch.onnx.export(dynamo=True)" if dynamo else "torch.onnx.export(dynamo=False)"
-    if dynamo:
-        _need("onnxscript")
+def export_onnx(graph: RefineGraph, example: dict[str, np.ndarray], path: Path, dynamo: bool) -> Path:
+    """`graph` as ONNX at `path` (inputs named as the batch, outputs GRAPH_OUTPUTS (+ fmap)); Unavailable on
+    failure. TorchScript exporter: the backend's own export (`onnx_backend.export_onnx`); dynamo: torch's."""
+    args = {k: torch.from_numpy(v) for k, v in example.items()}
+    if not dynamo:
+        try:
+            path.write_bytes(onnx_export(graph, args))
+        except BackendUnavailableError as exc:
+            raise _failure("torch.onnx.export(dynamo=False)", exc.__cause__ or exc) from exc
+        return path
+    _need("onnxscript")
+    names = list(GRAPH_OUTPUTS) + (["fmap"] if graph.stream else [])
     try:
-        with _quiet(), torch.inference_mode():
-            kw = {"external_data": False} if dynamo else {}
+        with quiet(), torch.inference_mode():
             torch.onnx.export(
                 graph,
-                args,
+                tuple(args.values()),
                 str(path),
-                dynamo=dynamo,
+                dynamo=True,
                 opset_version=OPSET,
                 input_names=list(example),
                 output_names=names,
-                **kw,
+                external_data=False,
             )
     except Exception as exc:  # the exporters raise many types
-        raise _failure(stage, exc) from exc
+        raise _failure("torch.onnx.export(dynamo=True)", exc) from exc
     return path
 
 
-def torch_run(graph: Graph) -> Run:
+def torch_run(graph: RefineGraph) -> Run:
     def run(feed: dict[str, np.ndarray]) -> list[np.ndarray]:
         with torch.inference_mode():
             return [t.numpy() for t in graph(*(torch.from_numpy(v) for v in feed.values()))]
@@ -236,11 +191,11 @@ def torch_run(graph: Graph) -> Run:
     return run
 
 
-def jit_run(graph: Graph, example: dict[str, np.ndarray]) -> Run:
+def jit_run(graph: RefineGraph, example: dict[str, np.ndarray]) -> Run:
     """torch.jit.trace + freeze of the same graph: torch without the eager per-op Python (no new package)."""
     args = tuple(torch.from_numpy(v) for v in example.values())
     try:
-        with _quiet(), torch.inference_mode():
+        with quiet(), torch.inference_mode():
             frozen = torch.jit.freeze(torch.jit.trace(graph, args, check_trace=False))
     except Exception as exc:
         raise _failure("torch.jit.trace", exc) from exc
@@ -293,12 +248,12 @@ def ov_onnx_run(onnx_path: Path, config: dict[str, str]) -> tuple[Run, str]:
     return _ov_compile(model, config)
 
 
-def ov_torch_run(graph: Graph, example: dict[str, np.ndarray]) -> tuple[Run, str]:
+def ov_torch_run(graph: RefineGraph, example: dict[str, np.ndarray]) -> tuple[Run, str]:
     import openvino as ov
 
     args = tuple(torch.from_numpy(v) for v in example.values())
     try:
-        with _quiet():
+        with quiet():
             model = ov.convert_model(graph, example_input=args)
     except Exception as exc:  # OpConversionFailure and others
         raise _failure("openvino.convert_model(torch module)", exc) from exc
@@ -317,7 +272,7 @@ class Row:
     d_mid: float = float("nan")
 
 
-def build_rows(graph: Graph, case: Case, example: dict[str, np.ndarray], tmp: Path) -> list[Row]:
+def build_rows(graph: RefineGraph, case: Case, example: dict[str, np.ndarray], tmp: Path) -> list[Row]:
     """Every runtime of one case, built (or with the reason it cannot run); torch first."""
     onnx_files: dict[bool, Path | Unavailable] = {}
     export_s: dict[bool, float] = {}
@@ -437,8 +392,6 @@ def main() -> None:
     if args.repeats < 1 or args.warmup < 0:
         ap.error("--repeats must be >= 1 and --warmup >= 0")
     torch.set_num_threads(1)
-    if _have("onnxruntime") or _have("openvino"):
-        _register_stable_sort()
     net = Emotive.from_checkpoint(default_checkpoint()).net
     labels = [c.label for c in cases(net)]
     unknown = sorted(set(args.cases or []) - set(labels))
@@ -464,7 +417,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for case in todo:
             example = window_batch(net, case, 0)
-            graph = Graph(net, case.iters, tuple(example), case.stream).eval()
+            graph = RefineGraph(net, case.iters, tuple(example), case.stream).eval()
             checks = [window_batch(net, case, 1), window_batch(net, case, 2, left_half=True)]
             rows = build_rows(graph, case, example, Path(tmp))
             measure(rows, checks, args.warmup, args.repeats)

@@ -52,6 +52,7 @@ __all__ = [
     "RefineGraph",
     "export_onnx",
     "onnxruntime_available",
+    "quiet",
 ]
 
 #: Inference backends of the predictors: torch eager, or the network in ONNX Runtime (CPU only).
@@ -100,7 +101,7 @@ class RefineGraph(nn.Module):
 
 
 @contextlib.contextmanager
-def _quiet() -> Iterator[None]:
+def quiet() -> Iterator[None]:
     """Silence the exporter's prints, logs and warnings (file descriptors 1 and 2 included)."""
     sys.stdout.flush()
     sys.stderr.flush()
@@ -146,7 +147,7 @@ def export_onnx(graph: RefineGraph, example: dict[str, Tensor]) -> bytes:
     names = list(GRAPH_OUTPUTS) + (["fmap"] if graph.stream else [])
     buf = io.BytesIO()
     try:
-        with _quiet(), torch.inference_mode():
+        with quiet(), torch.inference_mode():
             torch.onnx.export(
                 graph,
                 tuple(example.values()),
