@@ -2,9 +2,10 @@
 
 On one generated 480 x 640 sequence (emotive_core.data.synthetic), window after window through the
 streaming predictor the node uses (`load_predictor`): per-window seconds (median, after the first
-window), EPE (px) and log-mid against the exact labels, for the full-size default (fp32, the model's
-6 iterations, input_scale 1) and for the profile; then the profile's per-window time alone, with
-1 and 2 torch threads, and with one competing busy process (`python -c "while True: pass"`).
+window), EPE (px) and log-mid against the exact labels, for the full-size default (torch fp32, the
+model's 6 iterations, input_scale 1), the profile's settings on the torch backend and the profile itself
+(its backend); then the profile's per-window time alone, with 1 and 2 threads, and with one competing
+busy process (`python -c "while True: pass"`).
 Ratios are against the full-size row of the same run (timings on a shared machine are noisy).
 
     .venv/bin/python bench/realtime.py [--samples 4] [--height 480 --width 640]
@@ -39,9 +40,11 @@ def realtime_settings() -> dict:
     return values
 
 
-def run(seq, precision: str, iters: int | None, scale: float, score: bool = True) -> dict[str, float]:
+def run(
+    seq, precision: str, iters: int | None, scale: float, backend: str = "torch", score: bool = True
+) -> dict[str, float]:
     """Median s per window (after the first), mean EPE and log-mid (windows after the first)."""
-    pred = load_predictor("", "cpu", precision, streaming=True).predictor
+    pred = load_predictor("", "cpu", precision, streaming=True, backend=backend).predictor
     secs, epes, mids = [], [], []
     for i in range(len(seq)):
         s = seq.sample(i)
@@ -78,38 +81,39 @@ def main() -> None:
         f"real-time profile vs full-size default: one generated {args.height}x{args.width} "
         f"'{args.condition}' sequence, {args.samples} windows (seed {args.seed}, generated in "
         f"{time.perf_counter() - t_gen:.0f} s); "
-        f"profile {REALTIME.name}: precision {rt['precision']}, iterations {rt['iterations']}, input_scale "
-        f"{rt['input_scale']}, num_threads {rt['num_threads']}"
+        f"profile {REALTIME.name}: precision {rt['precision']}, backend {rt.get('backend', 'torch')}, "
+        f"iterations {rt['iterations']}, input_scale {rt['input_scale']}, num_threads {rt['num_threads']}"
     )
     iters = settings.pipeline_config(rt).predictor_iters  # iterations 0 = the model's default: None
+    backend = rt.get("backend", "torch")
     rows = [
-        ("full size (fp32, 6 it, scale 1)", "fp32", None, 1.0),
-        ("profile, bf16", "bf16", iters, rt["input_scale"]),
-        ("profile", rt["precision"], iters, rt["input_scale"]),
+        ("full size (torch fp32, 6 it, scale 1)", "fp32", None, 1.0, "torch"),
+        ("profile on torch", rt["precision"], iters, rt["input_scale"], "torch"),
+        (f"profile ({backend})", rt["precision"], iters, rt["input_scale"], backend),
     ]
     torch.set_num_threads(1)
     print(
-        f"{'setting':34} {'threads':>7} {'busy':>4} {'ms/window':>9} {'x full':>6} {'EPE px':>7} "
+        f"{'setting':38} {'threads':>7} {'busy':>4} {'ms/window':>9} {'x full':>6} {'EPE px':>7} "
         f"{'log-mid':>7}"
     )
     base = None
-    for name, prec, iters, scale in rows:
-        r = run(seq, prec, iters, scale)
+    for name, prec, iters, scale, be in rows:
+        r = run(seq, prec, iters, scale, be)
         base = base or r["s"]
         print(
-            f"{name:34} {1:7d} {'no':>4} {r['s'] * 1e3:9.1f} {r['s'] / base:6.2f} {r['epe']:7.3f} "
+            f"{name:38} {1:7d} {'no':>4} {r['s'] * 1e3:9.1f} {r['s'] / base:6.2f} {r['epe']:7.3f} "
             f"{r['logmid']:7.0f}",
             flush=True,
         )
-    _, prec, iters, scale = rows[-1]
+    _, prec, iters, scale, be = rows[-1]
     for busy in (False, True):
         hog = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if busy else None
         try:
             for threads in (1, 2):
                 torch.set_num_threads(threads)
-                r = run(seq, prec, iters, scale, score=False)
+                r = run(seq, prec, iters, scale, be, score=False)
                 print(
-                    f"{'profile':34} {threads:7d} {'yes' if busy else 'no':>4} {r['s'] * 1e3:9.1f} "
+                    f"{'profile':38} {threads:7d} {'yes' if busy else 'no':>4} {r['s'] * 1e3:9.1f} "
                     f"{r['s'] / base:6.2f}",
                     flush=True,
                 )

@@ -8,4 +8,5 @@
     iterations: 1          # docs/benchmarks.md "Streaming" / "Real-time profile": 1 is within 1 % of 2 and 6 for this model
     input_scale: 0.2       # 640x480 -> 128x96, the embedded default's training size (what `auto` picks there); 0.25: EPE 7.4 vs 5.0 px
     precision: fp32        # bf16 measured 1.8x SLOWER at this input size even on an AMX CPU (docs/benchmarks.md)
+    backend: onnxruntime   # the network in ONNX Runtime: 0.65-0.71x torch eager at this size, same outputs to 3e-5 px
     num_threads: 1         # one torch thread: no over-subscription collapse when other processes share the cores
