@@ -10,11 +10,11 @@ arrives, so that the harness's Python work does not share the node's GIL. Rows, 
 - `realtime`: the same model with config/emotive_node_realtime.yaml;
 each alone and with one competing busy process (`python -c "while True: pass"`).
 Measured per row:
-- windows: completed by the windower, published, dropped from the full queue; lost packets (never
-  taken by the node);
+- windows: completed by the windower, published, dropped from the full predict queue (drop) and
+  from the full publish queue (pdrop); lost packets (never taken by the node);
 - latency: the last packet of a window published -> its flow received (median, max); the window is
   known complete only when the next packet (>= its end) arrives: +1 ms built in;
-- node CPU: CPU seconds of the node's own threads (executor, decode, inference) per window (ms) and
+- node CPU: CPU seconds of the node's own threads (executor, predict, publish, decode) per window (ms) and
   as a share of one core; RSS: the process's resident memory at the end of the row (MiB);
 - RTF: sensor span / arrival span of the published flows (1.0 = outputs as fast as sensor time);
 - bare: `predict` on one window of the same rate, called directly (median), for the model rows.
@@ -219,7 +219,7 @@ def run_node(
     if not conn.poll(120):
         raise RuntimeError("bench harness did not match the node within 120 s")
     conn.recv()  # "ready"
-    threads = (spinner, node.worker.thread, node.intake.thread)  # executor, worker, decode
+    threads = (spinner, node.worker.thread, node.stream.publisher.thread, node.intake.thread)
     node_tids = [t.native_id for t in threads if t.native_id]
     cpu0 = {t: _thread_cpu_s(t) for t in node_tids}
     start = time.monotonic()
@@ -227,7 +227,7 @@ def run_node(
     sent = conn.recv()
     n_packets = len(sent)
     publish_wall = sent[-1] - start
-    # drain: until the node has taken every packet (or none arrived for 1 s) and the worker is idle
+    # drain: until the node has taken every packet (or none arrived for 1 s) and both stages are idle
     deadline = time.monotonic() + 60
     last, last_change = -1, time.monotonic()
     while time.monotonic() < deadline:
@@ -239,7 +239,7 @@ def run_node(
         time.sleep(0.02)
     time.sleep(0.2)  # the last outputs in flight
     received_packets = node.pipeline.decoder.stats.packets
-    per_thread = [_thread_cpu_s(t) - cpu0[t] for t in node_tids]  # executor, worker, decode
+    per_thread = [_thread_cpu_s(t) - cpu0[t] for t in node_tids]  # executor, predict, publish, decode
     cpu = sum(per_thread)
     total_wall = time.monotonic() - start
     conn.send("stop")
@@ -259,6 +259,7 @@ def run_node(
         completed=c.queued,
         published=c.published,
         dropped=c.dropped,
+        publish_dropped=c.publish_dropped,
         lat_med=statistics.median(lat) if lat else float("nan"),
         lat_max=max(lat) if lat else float("nan"),
         rtf=((stamps[-1] - stamps[0]) * 1e-9 / span_arrival) if span_arrival > 0 else float("nan"),
@@ -320,8 +321,9 @@ def main() -> None:
         f"realtime = {REALTIME.name} {rt}"
     )
     head = (
-        f"{'row':14} {'busy':>4} {'windows':>7} {'publ':>4} {'drop':>4} {'lost':>4} {'lat med':>8} "
-        f"{'lat max':>8} {'RTF':>5} {'CPU/win':>8} {'exec/work/dec':>14} {'CPU':>5} {'RSS MiB':>7} "
+        f"{'row':14} {'busy':>4} {'windows':>7} {'publ':>4} {'drop':>4} {'pdrop':>5} {'lost':>4} "
+        f"{'lat med':>8} {'lat max':>8} {'RTF':>5} {'CPU/win':>8} {'exec/pred/pub/dec':>17} {'CPU':>5} "
+        f"{'RSS MiB':>7} "
         f"{'bare':>7}"
     )
     print(head)
@@ -349,9 +351,10 @@ def main() -> None:
                     hog.wait()
             print(
                 f"{name:14} {'yes' if busy else 'no':>4} {r['completed']:7d} {r['published']:4d} "
-                f"{r['dropped']:4d} {r['lost_packets']:4d} {r['lat_med'] * 1e3:6.0f}ms "
+                f"{r['dropped']:4d} {r['publish_dropped']:5d} {r['lost_packets']:4d} "
+                f"{r['lat_med'] * 1e3:6.0f}ms "
                 f"{r['lat_max'] * 1e3:6.0f}ms {r['rtf']:5.2f} {r['cpu_per_window'] * 1e3:6.1f}ms "
-                f"{'/'.join(f'{v * 1e3:.0f}' for v in r['split']):>14} "
+                f"{'/'.join(f'{v * 1e3:.0f}' for v in r['split']):>17} "
                 f"{r['cpu_share'] * 100:4.0f}% {r['rss']:7.0f} "
                 f"{bare * 1e3:5.0f}ms",
                 flush=True,
@@ -360,9 +363,10 @@ def main() -> None:
     print(
         "lat: last packet of a window published -> flow received (harness process, monotonic clock); "
         "RTF: sensor span / arrival span\n"
-        "CPU/win: CPU time of the node's threads per completed window, split exec/work/dec ms\n"
-        "(executor: timers, parameters; worker: predict, messages, publishing; decode: packet takes,\n"
-        "decode, windowing); CPU: their share of one core; lost: best-effort packets the node never took;\n"
+        "CPU/win: CPU time of the node's threads per completed window, split exec/pred/pub/dec ms\n"
+        "(executor: timers, parameters; predict: the model; publish: messages, publishing; decode:\n"
+        "packet takes, decode, windowing); CPU: their share of one core; lost: best-effort packets the\n"
+        "node never took; pdrop: predicted windows dropped before publishing;\n"
         "bare: predict() alone, one window"
     )
 

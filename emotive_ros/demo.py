@@ -477,6 +477,7 @@ def run_demo(
     dropped = diag.get("windows_dropped", "?")
     print(
         f"node: {diag.get('windows_published', '?')} windows published, {dropped} dropped (queue full), "
+        f"{diag.get('windows_publish_dropped', '?')} dropped before publishing, "
         f"inference {diag.get('inference_latency_mean_ms', '?')} ms mean"
     )
     for name, path in written.items():

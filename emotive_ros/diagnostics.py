@@ -92,6 +92,7 @@ def pipeline_status(
         "windows_processed": str(ps.processed),
         "windows_published": str(work.published),
         "windows_dropped": str(work.dropped),
+        "windows_publish_dropped": str(work.publish_dropped),
         "windows_no_subscriber": str(work.no_subscriber),
         "packets_not_decoded": str(intake.packets_not_decoded),
         "windows_empty_skipped": str(ws.empty_skipped),
@@ -112,7 +113,7 @@ def pipeline_status(
         "last_error": intake.last_error or str(ds.last_error or ""),
     }
     level, message = DiagnosticStatus.OK, "running"
-    trouble = recent(now, work.dropped, work.errors, bad_packets)
+    trouble = recent(now, work.dropped + work.publish_dropped, work.errors, bad_packets)
     if state.waiting:
         level, message = DiagnosticStatus.WARN, "waiting for the event topic"
     elif state.random_init:

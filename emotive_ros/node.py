@@ -1,12 +1,13 @@
 """`emotive_node`: events in, optical flow / motion in depth / scene flow out (rclpy glue).
 
-The stream itself is `emotive_stream.live.LiveStream` (decode thread: `event_intake`; worker: the
-model and the output table, behind a bounded queue that drops the oldest window). Topics, in the
-camera's namespace (`-r __ns:=/event_camera`): in `event_topic` (any supported event type, best
-effort), `camera_info_topic` (CameraInfo, optional), `depth_topic` (Image 32FC1 m / 16UC1 mm,
-optional); out `~/<name>` for each output of `emotive_stream.outputs.OUTPUTS` (published only
-while subscribed) and `/diagnostics` (~1 Hz). Parameters: the node's settings of
-`emotive_stream/settings.py` (the one schema; `emotive_node --help`).
+The stream itself is `emotive_stream.live.LiveStream` (decode thread: `event_intake`; predict
+thread: the model; publish thread: the output table; each behind a bounded queue that drops the
+oldest window). Topics, in the camera's namespace (`-r __ns:=/event_camera`): in `event_topic`
+(any supported event type, best effort), `camera_info_topic` (CameraInfo, optional),
+`depth_topic` (Image 32FC1 m / 16UC1 mm, optional); out `~/<name>` for each output of
+`emotive_stream.outputs.OUTPUTS` (published only while subscribed) and `/diagnostics` (~1 Hz).
+Parameters: the node's settings of `emotive_stream/settings.py` (the one schema; `emotive_node
+--help`).
 """
 
 from __future__ import annotations
@@ -216,9 +217,9 @@ class EmotiveNode(Node):
         return self.outputs.any_subscriber()
 
     def idle(self) -> bool:
-        """True when no packet waits (in the subscription or the inbox) and no window is queued or
-        being processed."""
-        return self.intake.idle() and self.worker.idle()
+        """True when no packet waits (in the subscription or the inbox) and no window is queued,
+        being processed or being published."""
+        return self.intake.idle() and self.stream.idle()  # upstream first: a hand-off is seen
 
     def diagnostics(self) -> DiagnosticStatus:
         """The node's status: rates, counters and latencies (`emotive_ros.diagnostics`)."""
@@ -240,8 +241,8 @@ class EmotiveNode(Node):
             self.get_logger().warning(text)
 
     def destroy_node(self) -> None:
-        """Stop and join the worker and decode threads, then destroy the node."""
-        self.worker.stop()
+        """Stop and join the predict, publish and decode threads, then destroy the node."""
+        self.stream.stop()
         self.intake.stop()
         super().destroy_node()
 

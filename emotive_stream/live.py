@@ -1,10 +1,12 @@
 """The live node's stream, without rclpy: what happens to each message between subscription and publisher.
 
-Three threads touch it: the decode thread (`on_events`: decode + window, then `Worker.submit`),
-the executor (`camera_info`, `depth_image`, `poll_subscribers`, parameter changes through `lock`)
-and the worker (`run_job`: the model, then `publish`). Events are decoded only while `wanted()`
-(somebody subscribes to an output); when that returns, the stream restarts (a new decoder and
-window epoch), as after a bag loop.
+Four threads touch it: the decode thread (`on_events`: decode + window, then `Worker.submit`),
+the executor (`camera_info`, `depth_image`, `poll_subscribers`, parameter changes through `lock`),
+the predict stage (`run_job`: the model, its output handed on) and the publish stage
+(`publish_output`: the messages), so that publishing window k overlaps with predicting window
+k + 1 (`emotive_stream.worker`). Events are decoded only while `wanted()` (somebody subscribes to
+an output); when that returns, the stream restarts (a new decoder and window epoch), as after a
+bag loop.
 """
 
 from __future__ import annotations
@@ -17,9 +19,12 @@ from typing import Any
 
 from emotive_core.errors import EmotiveError
 from emotive_stream.pipeline import Job, Pipeline, WindowOutput
-from emotive_stream.worker import Worker
+from emotive_stream.worker import Worker, WorkerCounters
 
-__all__ = ["IntakeCounters", "LiveStream", "SENSOR_CHANGE_WARN_S"]
+__all__ = ["IntakeCounters", "LiveStream", "PUBLISH_QUEUE_SIZE", "SENSOR_CHANGE_WARN_S"]
+
+#: Predicted windows waiting to be published; when full, the oldest unpublished one is dropped.
+PUBLISH_QUEUE_SIZE = 2
 
 #: A sensor size change is said at most once per this many seconds (it repeats every packet).
 SENSOR_CHANGE_WARN_S = 10.0
@@ -36,7 +41,8 @@ class IntakeCounters:
 
 
 class LiveStream:
-    """`pipeline` fed live; completed windows go through a `Worker` of `queue_size` to `publish`.
+    """`pipeline` fed live; completed windows go through a predict `Worker` of `queue_size` (the
+    model) and a publish `Worker` of `PUBLISH_QUEUE_SIZE` to `publish`, in order.
 
     `publish(out, stopping)` sends one window's outputs (nothing once `stopping()`); `wanted()`
     says whether anybody subscribes; `info(text)` / `warning(text)` log; `warn_once(key, text)`
@@ -61,7 +67,15 @@ class LiveStream:
         self._info, self._warning, self._warn_once = info, warning, warn_once
         self._sensor_warned_at = -SENSOR_CHANGE_WARN_S
         self.scale_logged: tuple[int, int] | None = None  # sensor size of the last input-scale note
-        self.worker = Worker(self.run_job, queue_size, self._job_failed)
+        work = WorkerCounters()  # both stages count here
+        self.worker: Worker[Job] = Worker(self.run_job, queue_size, self._job_failed, work, "predict")
+        self.publisher: Worker[WindowOutput] = Worker(
+            self.publish_output,
+            PUBLISH_QUEUE_SIZE,
+            lambda out, err: self._job_failed(out.job, err),
+            work,
+            "publish",
+        )
 
     # ------------------------------------------------------------- inputs
     def restart(self) -> None:
@@ -133,16 +147,32 @@ class LiveStream:
         except EmotiveError as err:
             self._warn_once("depth", f"depth image ignored: {err}")
 
-    # ------------------------------------------------------------- worker
-    def run_job(self, job: Job) -> bool:
-        """Worker thread: process and publish one window; False when nobody subscribes."""
+    # ------------------------------------------------------------- stages
+    def run_job(self, job: Job, received: float) -> bool:
+        """Predict stage: process one window and hand its output to the publish stage; False when
+        nobody subscribes."""
         if not self._wanted():
             return False
         if self.scale_logged != job.sensor_size:  # said once per sensor size / setting
             self.scale_logged = job.sensor_size
             self._info(self.pipeline.input_scale_note(job.sensor_size))
-        self._publish(self.pipeline.process(job), lambda: self.worker.stopping)
+        self.publisher.submit([self.pipeline.process(job)], received)
         return True
+
+    def publish_output(self, out: WindowOutput, received: float) -> bool:
+        """Publish stage: build and publish one window's outputs (nothing once stopping)."""
+        self._publish(out, lambda: self.publisher.stopping)
+        return True
+
+    def idle(self) -> bool:
+        """True when no window is queued or being handled in either stage."""
+        return self.worker.idle() and self.publisher.idle()  # upstream first: a hand-off is seen
+
+    def stop(self) -> None:
+        """Stop both stages and join their threads: publishing stops first (within one message),
+        then the model (after the window it runs; that window is not published)."""
+        self.publisher.stop()
+        self.worker.stop()
 
     def _job_failed(self, job: Job, err: Exception) -> None:
         self._warn_once(f"work:{type(err).__name__}", f"window {job.seq} failed: {err!r}")

@@ -382,6 +382,7 @@ def test_burst_larger_than_queue_drops_oldest_and_node_survives(make_harness: Ca
     assert h.node.worker.thread.is_alive()
     status = {kv.key: kv.value for kv in h.node.diagnostics().values}
     assert status["windows_dropped"] == str(h.node.counters.dropped)
+    assert status["windows_publish_dropped"] == "0"  # the model, not publishing, fell behind
 
 
 def test_no_subscriber_no_decoding_no_inference_and_clean_shutdown(
@@ -406,10 +407,10 @@ def test_no_subscriber_no_decoding_no_inference_and_clean_shutdown(
     h.publish(range(31, 62), pace_s=0.002)
     assert h.spin_until(lambda: len(got) >= 1)
     assert h.node.stream.counters.packets_not_decoded == 31
-    worker = h.node.worker.thread
+    threads = (h.node.worker.thread, h.node.stream.publisher.thread)
     h.executor.shutdown()
     h.node.destroy_node()
-    assert not worker.is_alive()
+    assert not any(t.is_alive() for t in threads)
     h.node.destroy_node = lambda: None  # already destroyed
 
 

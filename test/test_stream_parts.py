@@ -1,19 +1,23 @@
-"""emotive_stream's parts without ROS: inputs, the output table, stats snapshot, the worker queue."""
+"""emotive_stream's parts without ROS: inputs, the output table, stats snapshot, the worker queues
+and the live stream's two stages."""
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
 
 from emotive_core.events import EVENT_DTYPE
+from emotive_core.predictor import EventWindow
 from emotive_stream import inputs
+from emotive_stream.live import PUBLISH_QUEUE_SIZE, LiveStream
 from emotive_stream.outputs import OUTPUTS, OutputError, OutputOptions
-from emotive_stream.pipeline import Job, Pipeline, PipelineConfig, PipelineError
+from emotive_stream.pipeline import Job, MotionLike, Pipeline, PipelineConfig, PipelineError, WindowOutput
 from emotive_stream.predictors import MeanDisplacementPredictor
-from emotive_stream.worker import Worker
+from emotive_stream.worker import Stage, Worker, WorkerCounters
 from msg_adapters import images, pointcloud
 
 H, W = 6, 8
@@ -116,10 +120,11 @@ def _jobs(n: int) -> list[Job]:
     return jobs[:n]
 
 
-def test_worker_drops_the_oldest_when_full_and_survives_errors() -> None:
+@pytest.mark.parametrize("stage", ["predict", "publish"])
+def test_worker_drops_the_oldest_when_full_and_survives_errors(stage: Stage) -> None:
     gate, seen = threading.Event(), []
 
-    def handle(job: Job) -> bool:
+    def handle(job: Job, received: float) -> bool:
         gate.wait(5.0)
         if job.seq == 3:
             raise RuntimeError("bad window")
@@ -127,7 +132,7 @@ def test_worker_drops_the_oldest_when_full_and_survives_errors() -> None:
         return job.seq != 4  # job 4: nobody subscribed
 
     failed: list[int] = []
-    worker = Worker(handle, 2, lambda job, err: failed.append(job.seq))
+    worker = Worker(handle, 2, lambda job, err: failed.append(job.seq), WorkerCounters(), stage)
     jobs = _jobs(6)
     worker.submit(jobs[:1], time.monotonic())
     deadline = time.monotonic() + 5.0
@@ -139,7 +144,10 @@ def test_worker_drops_the_oldest_when_full_and_survives_errors() -> None:
     while not worker.idle() and time.monotonic() < deadline:
         time.sleep(0.001)
     c = worker.counters
-    assert (c.queued, c.dropped, c.published, c.no_subscriber, c.errors) == (6, 3, 2, 1, 0)
+    # the predict stage counts windows in and its drops; the publish stage its drops and what it published
+    want = (6, 3, 0, 0) if stage == "predict" else (0, 0, 3, 2)
+    assert (c.queued, c.dropped, c.publish_dropped, c.published) == want
+    assert (c.no_subscriber, c.errors) == (1, 0)
     assert seen == [0, 4, 5] and failed == []
     worker.submit([jobs[3]], time.monotonic())  # raises in handle: counted, the thread goes on
     worker.submit([jobs[5]], time.monotonic())
@@ -149,4 +157,89 @@ def test_worker_drops_the_oldest_when_full_and_survives_errors() -> None:
     worker.stop()
     assert not worker.thread.is_alive()
     with pytest.raises(PipelineError, match="queue_size"):
-        Worker(handle, 0, lambda job, err: None)
+        Worker(handle, 0, lambda job, err: None, WorkerCounters(), stage)
+
+
+class _LoggingPredictor(MeanDisplacementPredictor):
+    """The stand-in, logging ("predict", window start us) into `log` as each prediction starts."""
+
+    def __init__(self, log: list[tuple[str, int | None]]) -> None:
+        self.log = log
+
+    def predict_window(
+        self,
+        window: EventWindow,
+        sensor_size: tuple[int, int],
+        iters: int | None = None,
+        input_scale: float = 1.0,
+    ) -> MotionLike:
+        self.log.append(("predict", window.t_start_us))
+        return super().predict_window(window, sensor_size, iters, input_scale)
+
+
+def _wait(cond: Callable[[], bool], timeout_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not cond() and time.monotonic() < deadline:
+        time.sleep(0.001)
+    return cond()
+
+
+def test_live_stream_publishes_while_predicting_the_next_window_in_order_dropping_the_oldest() -> None:
+    """Two stages: window k + 1 is predicted while window k is still being published (a publish
+    that waits for a gate: with one thread, prediction k + 1 could not start); windows are published
+    in the order predicted; a publish slower than prediction drops the oldest unpublished window
+    (counted); idle only when both stages are; an error publishing one window is reported and both
+    threads go on."""
+    log: list[tuple[str, int | None]] = []
+    gate = threading.Event()
+    warned: list[tuple[str, str]] = []
+
+    def publish(out: WindowOutput, stopping: Callable[[], bool]) -> None:
+        t = out.job.window.t_start_us
+        log.append(("publish start", t))
+        gate.wait(10.0)
+        if out.job.seq == 6:
+            raise RuntimeError("bad message")
+        log.append(("published", t))
+
+    pipe = Pipeline(_LoggingPredictor(log), PipelineConfig(window_us=10_000), _Decoder())
+    stream = LiveStream(
+        pipe, 10, publish, lambda: True, lambda t: None, lambda t: None, lambda k, t: warned.append((k, t))
+    )
+    jobs = pipe.feed(_events(0, 100_000))
+    assert len(jobs) >= 8
+    t = [j.window.t_start_us for j in jobs]
+    c = stream.worker.counters
+    assert PUBLISH_QUEUE_SIZE == 2  # the drops below follow from it
+    try:
+        stream.worker.submit(jobs[:1], time.monotonic())
+        assert _wait(lambda: ("publish start", t[0]) in log)  # publishing window 0 waits for the gate
+        assert stream.worker.idle() and not stream.idle()  # the publish stage still holds window 0
+        stream.worker.submit(jobs[1:2], time.monotonic())
+        assert _wait(lambda: ("predict", t[1]) in log)  # predicted while window 0 is being published
+        assert ("published", t[0]) not in log
+        stream.worker.submit(jobs[2:5], time.monotonic())  # 2, 3, 4 predicted; the publish queue holds 2
+        assert _wait(lambda: ("predict", t[4]) in log and stream.worker.idle())
+        assert [out.job.seq for out, _ in stream.publisher.queue] == [3, 4]
+        gate.set()
+        assert _wait(stream.idle)
+        assert log == [
+            ("predict", t[0]), ("publish start", t[0]), ("predict", t[1]), ("predict", t[2]),
+            ("predict", t[3]), ("predict", t[4]), ("published", t[0]),
+            ("publish start", t[3]), ("published", t[3]), ("publish start", t[4]), ("published", t[4]),
+        ]  # fmt: skip
+        # the queue held 1, 2 when 3 came (1 dropped), then 2, 3 when 4 came (2 dropped)
+        assert (c.queued, c.dropped, c.publish_dropped, c.published, c.errors) == (5, 0, 2, 3, 0)
+        assert c.latency_last_s > 0
+        del log[:]
+        for job in jobs[6:8]:  # publishing window 6 raises; one at a time: none dropped
+            stream.worker.submit([job], time.monotonic())
+            assert _wait(stream.idle)
+        assert [e for e in log if e[0] == "published"] == [("published", t[7])]
+        assert (c.published, c.publish_dropped, c.errors) == (4, 2, 1)
+        assert [k for k, _ in warned] == ["work:RuntimeError"] and "window 6" in warned[0][1]
+        assert stream.worker.thread.is_alive() and stream.publisher.thread.is_alive()
+    finally:
+        gate.set()
+        stream.stop()
+    assert not stream.worker.thread.is_alive() and not stream.publisher.thread.is_alive()

@@ -137,7 +137,8 @@ def test_play_subprocess_node_outputs(ros_context: object, bag: Path, tmp_path: 
     assert node.event_type == "event_camera_msgs/msg/EventPacket"  # detected from the graph
     stamps = [stamp_to_ns(m.header.stamp) for m in got["flow"]]
     assert stamps and set(stamps) <= set(expected)
-    if stats.seq_gaps == 0 and node.counters.dropped == 0:  # nothing lost on the best-effort link
+    c = node.counters
+    if stats.seq_gaps == 0 and c.dropped == c.publish_dropped == 0:  # nothing lost on the way
         assert sorted(stamps) == sorted(expected)
         for m in got["flow"]:
             np.testing.assert_array_equal(images.image_to_flow(m), expected[stamp_to_ns(m.header.stamp)])
