@@ -35,7 +35,8 @@
   <exec_depend>python3-pil</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-h5py</exec_depend>
-  <!-- pip only (no rosdep key): torch (python3-torch-pip), rosbags, mcap, mcap-ros2-support, hdf5plugin -->
+  <!-- pip only (no rosdep key): torch (python3-torch-pip), onnxruntime, onnx (setting backend: onnxruntime),
+       rosbags, mcap, mcap-ros2-support, hdf5plugin -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

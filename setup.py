@@ -28,6 +28,8 @@ setup(
         "numpy",
         "scipy",
         "torch",
+        "onnxruntime",  # setting backend: onnxruntime
+        "onnx",  # its export
         "pyyaml",
         "numba",
         "matplotlib",

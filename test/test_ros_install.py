@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ast
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -57,6 +58,8 @@ ROSDEP_KEYS = {
     "tqdm": "python3-tqdm",
     "h5py": "python3-h5py",
     "torch": "pip:torch",
+    "onnxruntime": "pip:onnxruntime",
+    "onnx": "pip:onnx",
 }
 #: optional event packages (imported only when a topic has that type; comment in package.xml)
 OPTIONAL = {"dvs_msgs", "event_array_msgs", "prophesee_event_msgs"}
@@ -72,7 +75,11 @@ def _readme_section() -> str:
 def _declared() -> set[str]:
     root = ET.parse(ROOT / "package.xml").getroot()
     keys = {e.text for e in root if e.tag in ("depend", "exec_depend") and e.text}
-    return keys | {"pip:torch"}  # torch: pip only, named in package.xml's comment and setup.py
+    # pip-only packages: named in package.xml's "pip only" comment (and in setup.py)
+    comment = re.search(r"pip only \(no rosdep key\):(.*?)-->", (ROOT / "package.xml").read_text(), re.S)
+    assert comment, "package.xml has no 'pip only (no rosdep key):' comment"
+    names = re.findall(r"[A-Za-z][\w-]*", re.sub(r"\([^)]*\)", "", comment.group(1)))
+    return keys | {f"pip:{n}" for n in names}
 
 
 def test_package_xml_declares_every_import_of_the_node() -> None:
