@@ -10,7 +10,7 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from emotive_stream.outputs import OUTPUTS, OutputOptions
+from emotive_stream.outputs import OUTPUTS, OutputOptions, warm_up
 from emotive_stream.pipeline import WindowOutput
 
 __all__ = ["OUTPUT_QOS", "OutputPublishers", "message_class"]
@@ -27,7 +27,8 @@ def message_class(msg_type: str) -> Any:
 
 class OutputPublishers:
     """A publisher per output of `emotive_stream.outputs.OUTPUTS` on `node` (`~/<name>`); `publish`
-    builds and sends only the outputs somebody subscribes to. `warn_once(key, text)` logs once."""
+    builds and sends only the outputs somebody subscribes to (every builder runs once at construction,
+    `emotive_stream.outputs.warm_up`). `warn_once(key, text)` logs once."""
 
     def __init__(self, node: Node, options: OutputOptions, warn_once: Callable[[str, str], None]) -> None:
         self.options, self._warn_once = options, warn_once
@@ -40,6 +41,7 @@ class OutputPublishers:
                     reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=2 * k
                 )
             self.pubs[name] = node.create_publisher(message_class(output.msg_type), f"~/{name}", qos)
+        warm_up(options)  # the one-time costs of the builders now, not on the first window
 
     def any_subscriber(self) -> bool:
         """True when some output has a subscriber."""

@@ -21,7 +21,9 @@ from typing import Any
 import numpy as np
 
 from emotive_core.errors import EmotiveError
-from emotive_stream.pipeline import TrajectoryLike, WindowOutput
+from emotive_core.events import EVENT_DTYPE
+from emotive_stream.pipeline import Job, TrajectoryLike, WindowOutput
+from emotive_stream.windows import Window
 from msg_adapters import images, pointcloud
 from msg_adapters.images import Backend
 
@@ -34,6 +36,7 @@ __all__ = [
     "OutputOptions",
     "Stamped",
     "mark_depth_normalised",
+    "warm_up",
 ]
 
 #: One message and its header stamp (ROS ns).
@@ -148,3 +151,26 @@ OUTPUTS: dict[str, Output] = {
     "trajectory": Output(_IMAGE, _trajectory),  # 32FC<C>
 }
 OUTPUT_NAMES = tuple(OUTPUTS)
+
+
+#: Size (H, W) of the made-up window that `warm_up` builds.
+_WARM_SIZE = (8, 8)
+
+
+def warm_up(options: OutputOptions, backend: Backend = "rclpy") -> None:
+    """Build every output once for a small made-up window, with and without depth, and drop the messages.
+
+    The first build pays one-time costs: imports, colour-map tables and numba compilation, about 0.35 s
+    (mid_vis 0.22, flow_vis 0.06, scene_flow 0.05 s at 640x480 here; bench/node.py). The live node
+    calls this at start, so that its first window is published as quickly as the next ones.
+    """
+    H, W = _WARM_SIZE
+    none = np.zeros(0, EVENT_DTYPE)
+    window = Window(index=0, epoch=0, t_start_us=0, t_end_us=1000, events_prev=none, events_curr=none)
+    flow = np.linspace(-1.0, 1.0, 2 * H * W, dtype=np.float32).reshape(2, H, W)
+    mid = np.full((H, W), 1.1, np.float32)
+    for depth in (None, np.ones((H, W), np.float32)):
+        job = Job(window, 1_000_000, "warm_up", (H, W), None if depth is None else np.eye(3), depth, 0)
+        out = WindowOutput(job, flow, mid, empty=False, inference_s=0.0)
+        for output in OUTPUTS.values():
+            output.build(out, options, backend)

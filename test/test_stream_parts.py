@@ -12,9 +12,9 @@ import pytest
 
 from emotive_core.events import EVENT_DTYPE
 from emotive_core.predictor import EventWindow
-from emotive_stream import inputs
+from emotive_stream import inputs, outputs
 from emotive_stream.live import PUBLISH_QUEUE_SIZE, LiveStream
-from emotive_stream.outputs import OUTPUTS, OutputError, OutputOptions
+from emotive_stream.outputs import OUTPUTS, OutputError, OutputOptions, warm_up
 from emotive_stream.pipeline import Job, MotionLike, Pipeline, PipelineConfig, PipelineError, WindowOutput
 from emotive_stream.predictors import MeanDisplacementPredictor
 from emotive_stream.worker import Stage, Worker, WorkerCounters
@@ -96,6 +96,29 @@ def test_every_output_builds_its_message_type_for_both_backends() -> None:
     for bad in (dict(sub_steps=0), dict(scene_flow_stride=0), dict(flow_vis_max_flow=float("nan"))):
         with pytest.raises(OutputError):
             OutputOptions(**bad)  # type: ignore[arg-type]
+
+
+def test_warm_up_builds_every_output_with_and_without_depth(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The node's warm-up runs every builder (the scene flow metric and normalised) to the end."""
+    seen: list[tuple[str, bool, int]] = []
+
+    def recording(name: str, build: outputs.Builder) -> outputs.Builder:
+        def run(out: WindowOutput, opts: OutputOptions, backend: images.Backend) -> list[outputs.Stamped]:
+            built = build(out, opts, backend)
+            seen.append((name, out.metric, len(built)))
+            return built
+
+        return run
+
+    table = {n: outputs.Output(o.msg_type, recording(n, o.build), o.sub_stepped) for n, o in OUTPUTS.items()}
+    monkeypatch.setattr(outputs, "OUTPUTS", table)
+    warm_up(OutputOptions(sub_steps=2))
+    expected = sorted(  # no trajectory (made-up window): nothing built for it
+        (n, metric, 0 if n == "trajectory" else (2 if o.sub_stepped else 1))
+        for n, o in OUTPUTS.items()
+        for metric in (False, True)
+    )
+    assert sorted(seen) == expected
 
 
 # ------------------------------------------------------ stats and resets
