@@ -6,7 +6,9 @@ executor serves the event subscription (`TakenByTheDecodeThread`): the decode th
 messages every `INTAKE_PERIOD_S` (and at once after decoding) into a bounded inbox and hands
 each to `handle(msg, received)` (decode + window; numba decodes without the GIL, so the executor
 keeps serving timers and parameters meanwhile). The packets wait in the subscription's DDS queue
-meanwhile; when the inbox is full the oldest packet goes (counted).
+meanwhile; when the inbox is full the oldest packet goes (counted). EventPackets are taken
+serialised and read by `msg_adapters.event_packet_cdr` (on the decode thread, as part of the
+packet's decoding: a malformed one is a bad packet): 7.6-9.8 us per take instead of 23-39 us.
 """
 
 from __future__ import annotations
@@ -21,8 +23,16 @@ from rclpy.callback_groups import CallbackGroup
 from rclpy.subscription import Subscription
 
 from emotive_stream.live import IntakeCounters
+from msg_adapters.event_packet_cdr import event_packet_from_cdr
 
-__all__ = ["INTAKE_PERIOD_S", "EventIntake", "TakenByTheDecodeThread"]
+#: Message types taken serialised, and their readers (bytes -> an object with the message's fields).
+RAW_READERS: dict[str, Callable[[bytes], Any]] = {"event_camera_msgs/msg/EventPacket": event_packet_from_cdr}
+
+
+def _type_name(msg_type: Any) -> str:
+    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
+
+__all__ = ["INTAKE_PERIOD_S", "RAW_READERS", "EventIntake", "TakenByTheDecodeThread"]
 
 #: The decode thread takes event packets from the subscription every this many seconds.
 INTAKE_PERIOD_S = 0.002
@@ -62,7 +72,8 @@ class EventIntake:
         self.group = TakenByTheDecodeThread()
         self.sub: Subscription | None = None  # the event subscription
         self.sub_lock = threading.Lock()  # `sub`: taken from vs created / destroyed
-        self.inbox: deque[tuple[Any, float]] = deque(maxlen=depth)
+        # (message or serialised bytes, its reader or None, arrival in monotonic s)
+        self.inbox: deque[tuple[Any, Callable[[bytes], Any] | None, float]] = deque(maxlen=depth)
         self.decoding = False
         self._cond = threading.Condition()
         self._handle, self._on_error = handle, on_error
@@ -70,12 +81,13 @@ class EventIntake:
         self.thread = threading.Thread(target=self._loop, name=name, daemon=True)
         self.thread.start()
 
-    def put(self, msg: Any) -> None:
-        """Hand a packet to the decode thread; the oldest goes when the inbox is full (counted)."""
+    def put(self, msg: Any, reader: Callable[[bytes], Any] | None = None) -> None:
+        """Hand a packet to the decode thread (`reader`: for serialised bytes, what reads them); the
+        oldest goes when the inbox is full (counted)."""
         with self._cond:
             if len(self.inbox) == self.inbox.maxlen:
                 self.counters.inbox_dropped += 1  # the deque drops the oldest packet itself
-            self.inbox.append((msg, time.monotonic()))
+            self.inbox.append((msg, reader, time.monotonic()))
             self._cond.notify()
 
     def take(self) -> int:
@@ -83,15 +95,16 @@ class EventIntake:
         n = 0
         with self.sub_lock:
             sub = self.sub
+            reader = None if sub is None else RAW_READERS.get(_type_name(sub.msg_type))
             while sub is not None and not self._stop:
                 try:
-                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                    taken = sub.handle.take_message(sub.msg_type, reader is not None)
                 except Exception as err:  # noqa: BLE001 - a bad serialised message is one bad packet
                     self._on_error(err)
                     break
                 if taken is None:
                     break
-                self.put(taken[0])
+                self.put(taken[0], reader)
                 n += 1
         return n
 
@@ -129,10 +142,10 @@ class EventIntake:
                     return
                 if not self.inbox:
                     continue
-                msg, received = self.inbox.popleft()
+                msg, reader, received = self.inbox.popleft()
                 self.decoding = True
             try:
-                self._handle(msg, received)
+                self._handle(msg if reader is None else reader(msg), received)
             except Exception as err:  # never let one message end the decode thread
                 self._on_error(err)
             finally:
