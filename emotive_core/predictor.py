@@ -12,7 +12,9 @@ from typing import Generic, Protocol, TypeVar
 
 import numpy as np
 
-__all__ = ["EventPair", "EventWindow", "WindowPredictor"]
+from emotive_core.events import EVENT_DTYPE
+
+__all__ = ["EventPair", "EventWindow", "WindowPredictor", "predict_made_up_windows"]
 
 MotionT = TypeVar("MotionT", covariant=True)
 
@@ -70,3 +72,38 @@ class WindowPredictor(Generic[MotionT]):
         (`predict_window` of that window); t_start_us (t0) defaults to the first event of `events_curr`."""
         window = EventPair(events_prev, events_curr, t_start_us, window_us)
         return self.predict_window(window, sensor_size, iters, input_scale)
+
+    def reset(self) -> None:
+        """Forget any state carried from window to window (a stateless predictor has none)."""
+
+    def warm_up(
+        self, sensor_size: tuple[int, int], window_us: int, iters: int | None = None, input_scale: float = 1.0
+    ) -> None:
+        """Pay the one-time costs (graph loading, first calls) for windows of `sensor_size` (H, W) now,
+        not on the first real window; nothing here (a model with such costs overrides it with
+        `predict_made_up_windows`)."""
+
+
+def predict_made_up_windows(
+    predictor: WindowPredictor[object],
+    sensor_size: tuple[int, int],
+    window_us: int,
+    iters: int | None = None,
+    input_scale: float = 1.0,
+) -> None:
+    """Predict two made-up consecutive windows of `sensor_size` (H, W) (a streaming predictor's first
+    and following-window paths), then `reset` the predictor."""
+    H, W = sensor_size
+    rng = np.random.default_rng(0)
+    n = 4096  # a few events per window, spread over the sensor and the window
+    parts = []
+    for k in range(3):
+        ev = np.zeros(n, EVENT_DTYPE)
+        ev["x"], ev["y"] = rng.integers(0, W, n), rng.integers(0, H, n)
+        ev["t"] = np.sort(rng.integers(0, window_us, n)) + k * window_us
+        ev["p"] = rng.integers(0, 2, n)
+        parts.append(ev)
+    for k in (1, 2):
+        window = EventPair(parts[k - 1], parts[k], k * window_us, window_us)
+        predictor.predict_window(window, (H, W), iters, input_scale)
+    predictor.reset()

@@ -116,6 +116,8 @@ class EmotiveNode(Node):
         self.intake = EventIntake(
             EVENT_QOS.depth, self.stream.on_events, self.stream.bad_packet, self.stream.counters
         )
+        if self.pipeline.sensor_size is not None:  # set by the parameters: warm the model up now
+            self.stream.warm_up(self.pipeline.sensor_size)
         self.stream.poll_subscribers()
         self.create_timer(0.1, self.stream.poll_subscribers)
         self.event_watch = EventTypeWatch(

@@ -68,7 +68,10 @@ class LiveStream:
         self._sensor_warned_at = -SENSOR_CHANGE_WARN_S
         self.scale_logged: tuple[int, int] | None = None  # sensor size of the last input-scale note
         work = WorkerCounters()  # both stages count here
-        self.worker: Worker[Job] = Worker(self.run_job, queue_size, self._job_failed, work, "predict")
+        self.worker: Worker[Job] = Worker(
+            self.run_job, queue_size, self._job_failed, work, "predict", self._warm_up_failed
+        )
+        self.warmed: tuple[int, int] | None = None  # the sensor size the predictor was warmed up for
         self.publisher: Worker[WindowOutput] = Worker(
             self.publish_output,
             PUBLISH_QUEUE_SIZE,
@@ -102,9 +105,12 @@ class LiveStream:
             with self.lock:
                 jobs = self.pipeline.feed(msg)
                 resets = self.pipeline.new_resets()
+                size = self.pipeline.sensor_size
         except Exception as err:  # any failure of one message drops that message, never the node
             self.bad_packet(err)
             return
+        if size is not None and size != self.warmed:
+            self.warm_up(size)  # the first window of this size then does not pay the model's first costs
         for r in resets:
             what = "jumped backwards (bag loop?)" if r.reason == "backwards" else "jumped forward"
             what += " past max gap" if r.reason != "backwards" else ""
@@ -146,6 +152,23 @@ class LiveStream:
                 self.pipeline.set_depth_image(msg)
         except EmotiveError as err:
             self._warn_once("depth", f"depth image ignored: {err}")
+
+    def warm_up(self, sensor_size: tuple[int, int]) -> None:
+        """Warm the predictor up for `sensor_size` (H, W) on the predict stage's thread, before its
+        next window (`Pipeline.warm_up`: ~0.8 s for the real-time profile's first window otherwise);
+        once per size. The node calls it at start when the sensor size is set, the decode thread
+        when the first packet tells it."""
+        self.warmed = sensor_size
+
+        def task() -> None:
+            spent = self.pipeline.warm_up(sensor_size)
+            if spent:
+                self._info(f"predictor warmed up for {sensor_size[1]}x{sensor_size[0]} in {spent:.2f} s")
+
+        self.worker.run_first(task)
+
+    def _warm_up_failed(self, err: Exception) -> None:
+        self._warn_once(f"warm:{type(err).__name__}", f"predictor warm-up failed (windows go on): {err!r}")
 
     # ------------------------------------------------------------- stages
     def run_job(self, job: Job, received: float) -> bool:

@@ -542,6 +542,18 @@ class Pipeline:
             job=job, flow=flow, motion_in_depth=mid, empty=False, inference_s=dt, motion=motion
         )
 
+    def warm_up(self, sensor_size: tuple[int, int]) -> float:
+        """Pay the predictor's one-time costs for `sensor_size` (H, W) at this config's window,
+        iterations and input scale (`WindowPredictor.warm_up`; nothing for a predictor without it);
+        seconds spent."""
+        warm = getattr(self.predictor, "warm_up", None)
+        if warm is None:
+            return 0.0
+        t0 = time.perf_counter()
+        cfg = self.config
+        warm(sensor_size, cfg.window_us, cfg.predictor_iters, self.input_scale_for(sensor_size))
+        return time.perf_counter() - t0
+
     def run(self, msgs: Iterable[Any]) -> Iterator[WindowOutput]:
         """Offline: feed every message in order and process each job at once."""
         for msg in msgs:

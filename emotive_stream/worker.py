@@ -58,13 +58,16 @@ class Worker(Generic[T]):
         on_error: Callable[[T, Exception], None],
         counters: WorkerCounters,
         stage: Stage,
+        on_task_error: Callable[[Exception], None] | None = None,
     ) -> None:
         if queue_size < 1:
             raise PipelineError(f"queue_size must be >= 1, got {queue_size}")
         self.queue_size, self.stage = queue_size, stage
         self.counters = counters
         self.queue: deque[tuple[T, float]] = deque()
+        self.tasks: deque[Callable[[], None]] = deque()  # `run_first`: before the next item
         self._handle, self._on_error = handle, on_error
+        self.on_task_error = on_task_error
         self._cond = threading.Condition()
         self._busy = False
         self.stopping = False
@@ -90,10 +93,17 @@ class Worker(Generic[T]):
                     c.queued += 1
             self._cond.notify()
 
-    def idle(self) -> bool:
-        """True when no item is queued or being handled."""
+    def run_first(self, task: Callable[[], None]) -> None:
+        """Run `task()` on this stage's thread before its next item (an exception it raises goes to
+        `on_task_error`, if given, and the thread goes on)."""
         with self._cond:
-            return not self.queue and not self._busy
+            self.tasks.append(task)
+            self._cond.notify()
+
+    def idle(self) -> bool:
+        """True when no task or item is queued or being handled."""
+        with self._cond:
+            return not self.queue and not self.tasks and not self._busy
 
     def stop(self, timeout_s: float = 30.0) -> None:
         """Stop after the item being handled (queued ones are dropped) and join the thread."""
@@ -106,17 +116,29 @@ class Worker(Generic[T]):
     def _run(self) -> None:
         while True:
             with self._cond:
-                while not self.queue and not self.stopping:
+                while not self.queue and not self.tasks and not self.stopping:
                     self._cond.wait(0.5)
                 if self.stopping:
                     return
-                item, received = self.queue.popleft()
+                task = self.tasks.popleft() if self.tasks else None
+                if task is None:
+                    item, received = self.queue.popleft()
                 self._busy = True
             try:
-                self._run_item(item, received)
+                if task is not None:
+                    self._run_task(task)
+                else:
+                    self._run_item(item, received)
             finally:
                 with self._cond:
                     self._busy = False
+
+    def _run_task(self, task: Callable[[], None]) -> None:
+        try:
+            task()
+        except Exception as err:  # the thread must survive a failed task
+            if not self.stopping and self.on_task_error is not None:
+                self.on_task_error(err)
 
     def _run_item(self, item: T, received: float) -> None:
         c = self.counters

@@ -266,3 +266,45 @@ def test_live_stream_publishes_while_predicting_the_next_window_in_order_droppin
         gate.set()
         stream.stop()
     assert not stream.worker.thread.is_alive() and not stream.publisher.thread.is_alive()
+
+
+class _WarmingPredictor(_LoggingPredictor):
+    """Logs ("warm_up", (H, W, input scale)) on the thread that warms it; the first one fails when asked."""
+
+    def __init__(self, log: list[tuple[str, object]], fail: bool = False) -> None:
+        super().__init__(log)  # type: ignore[arg-type]
+        self.fail, self.threads = fail, []  # type: ignore[var-annotated]
+
+    def warm_up(
+        self, sensor_size: tuple[int, int], window_us: int, iters: int | None = None, input_scale: float = 1.0
+    ) -> None:
+        self.threads.append(threading.current_thread().name)
+        self.log.append(("warm_up", (*sensor_size, window_us, input_scale)))  # type: ignore[arg-type]
+        if self.fail:
+            self.fail = False
+            raise RuntimeError("no graph")
+
+
+@pytest.mark.parametrize("fail", [False, True])
+def test_live_stream_warms_the_predictor_up_once_per_size_before_its_first_window(fail: bool) -> None:
+    """The first packet tells the sensor size: the predict stage warms the predictor up for it (at the
+    pipeline's window and input scale) before predicting any window, once; a failing warm-up is
+    said once and the windows go on."""
+    log: list[tuple[str, object]] = []
+    warned: list[str] = []
+    pred = _WarmingPredictor(log, fail)
+    pipe = Pipeline(pred, PipelineConfig(window_us=10_000, input_scale=0.5), _Decoder())  # type: ignore[arg-type]
+    stream = LiveStream(
+        pipe, 10, lambda out, stop: None, lambda: True, lambda t: None, lambda t: None,
+        lambda k, t: warned.append(k),
+    )  # fmt: skip
+    stream.poll_subscribers()
+    try:
+        for k in range(6):
+            stream.on_events(_events(k * 10_000, (k + 1) * 10_000))
+        assert _wait(lambda: stream.idle() and len([e for e in log if e[0] == "predict"]) == 4)
+    finally:
+        stream.stop()
+    assert log[0] == ("warm_up", (H, W, 10_000, 0.5)) and [e[0] for e in log].count("warm_up") == 1
+    assert pred.threads == ["emotive_inference"]  # the predict stage's thread, not the decode thread
+    assert warned == (["warm:RuntimeError"] if fail else [])

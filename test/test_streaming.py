@@ -128,3 +128,18 @@ def test_warm_start_of_a_uniform_translation_is_the_previous_curve() -> None:
     init = warm_start(CoarseState(torch.zeros(1, 1, h8, w8), free, knots, weights), 1.0, 3)
     # columns the motion leaves empty (the first two) take their nearest neighbour: the same values
     torch.testing.assert_close(init, free)
+
+
+def test_warm_up_leaves_no_state_behind(model: Emotive) -> None:
+    """The node's warm-up predicts two made-up windows at DT and 2 DT; a real stream that then starts
+    at 3 DT (which would reuse a cached window 2 DT) equals a fresh stream bit for bit, and the
+    made-up windows are not counted."""
+    ev = moving_dots(6 * DT, seed=3)
+    warmed, fresh = StreamingEmotive(model, warm=True), StreamingEmotive(model, warm=True)
+    warmed.warm_up(SIZE, DT, iters=2)
+    assert warmed.stats.cold == warmed.stats.warm == warmed.stats.resets == 0
+    for t0 in (3 * DT, 4 * DT):
+        got, want = run(warmed, ev, t0), run(fresh, ev, t0)
+        np.testing.assert_array_equal(got.flow, want.flow)
+        np.testing.assert_array_equal(got.control_points, want.control_points)
+    assert (warmed.stats.cold, warmed.stats.warm) == (fresh.stats.cold, fresh.stats.warm) == (1, 1)

@@ -25,7 +25,7 @@ from emotive_core.model.config import ConfigError, ModelConfig, load_config
 from emotive_core.model.emotive import EmotiveNet, EmotiveOutput
 from emotive_core.model.inputs import ModelInputs, collate, prepare_inputs
 from emotive_core.nurbs import Trajectory
-from emotive_core.predictor import EventWindow, WindowPredictor
+from emotive_core.predictor import EventWindow, WindowPredictor, predict_made_up_windows
 from emotive_core.representations import GridMap, grid_map
 from emotive_core.trajectory_grid import TrajectoryGrid
 
@@ -323,6 +323,12 @@ class Emotive(WindowPredictor[Motion3D]):
     def save_checkpoint(self, path: str | os.PathLike[str], extra: dict[str, Any] | None = None) -> Path:
         """Write this model's checkpoint atomically."""
         return save_checkpoint(path, self.net, extra)
+
+    def warm_up(
+        self, sensor_size: tuple[int, int], window_us: int, iters: int | None = None, input_scale: float = 1.0
+    ) -> None:
+        """`WindowPredictor.warm_up`: torch's first calls at this size (the first window: 1.1-1.7 s)."""
+        predict_made_up_windows(self, sensor_size, window_us, iters, input_scale)
 
     def predict_window(
         self,

@@ -39,7 +39,7 @@ from emotive_core.model.inference import (
 from emotive_core.model.inputs import collate
 from emotive_core.model.onnx_backend import BackendUnavailableError, OnnxRefiner
 from emotive_core.nurbs import Trajectory
-from emotive_core.predictor import EventWindow, WindowPredictor
+from emotive_core.predictor import EventWindow, WindowPredictor, predict_made_up_windows
 
 #: Warm start off by default: measured worse for the embedded default model (docs/benchmarks.md
 #: "Streaming": EPE 2.13 warm vs 1.49 cold px); it was trained from P = 0 only, E-RAFT with warm starts.
@@ -136,6 +136,14 @@ class StreamingEmotive(WindowPredictor[Motion3D]):
             self.stats.resets += 1
         self._key, self._last = None, None
         self._cache.clear()
+
+    def warm_up(
+        self, sensor_size: tuple[int, int], window_us: int, iters: int | None = None, input_scale: float = 1.0
+    ) -> None:
+        """`WindowPredictor.warm_up` (ONNX graph and first calls); the made-up windows are not counted
+        in `stats`."""
+        predict_made_up_windows(self, sensor_size, window_us, iters, input_scale)
+        self.stats = StreamStats()
 
     def predict_window(
         self,
