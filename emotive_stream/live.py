@@ -162,7 +162,7 @@ class LiveStream:
 
         def task() -> None:
             spent = self.pipeline.warm_up(sensor_size)
-            if spent:
+            if spent is not None:
                 self._info(f"predictor warmed up for {sensor_size[1]}x{sensor_size[0]} in {spent:.2f} s")
 
         self.worker.run_first(task)

@@ -27,6 +27,7 @@ import numpy as np
 
 from emotive_core.errors import EmotiveError
 from emotive_core.events import check_sensor_size
+from emotive_core.predictor import WindowPredictor
 from emotive_stream import inputs, settings
 from emotive_stream.windows import EventWindower, Reset, Window, WindowerStats
 from msg_adapters.pointcloud import SCENE_FLOW_DTYPE, make_scene_flow_points
@@ -542,13 +543,13 @@ class Pipeline:
             job=job, flow=flow, motion_in_depth=mid, empty=False, inference_s=dt, motion=motion
         )
 
-    def warm_up(self, sensor_size: tuple[int, int]) -> float:
+    def warm_up(self, sensor_size: tuple[int, int]) -> float | None:
         """Pay the predictor's one-time costs for `sensor_size` (H, W) at this config's window,
-        iterations and input scale (`WindowPredictor.warm_up`; nothing for a predictor without it);
-        seconds spent."""
+        iterations and input scale (`WindowPredictor.warm_up`); seconds spent, None for a predictor
+        without a warm-up of its own (the stand-in)."""
         warm = getattr(self.predictor, "warm_up", None)
-        if warm is None:
-            return 0.0
+        if warm is None or getattr(type(self.predictor), "warm_up", None) is WindowPredictor.warm_up:
+            return None
         t0 = time.perf_counter()
         cfg = self.config
         warm(sensor_size, cfg.window_us, cfg.predictor_iters, self.input_scale_for(sensor_size))
