@@ -10,3 +10,4 @@
     precision: fp32        # bf16 measured 1.8x SLOWER at this input size even on an AMX CPU (docs/benchmarks.md)
     backend: onnxruntime   # the network in ONNX Runtime: 0.65-0.71x torch eager at this size, same outputs to 3e-5 px
     num_threads: 1         # one torch thread: no over-subscription collapse when other processes share the cores
+    scene_flow_stride: 2   # a 320x240 cloud (still 2.5x the model's 128x96 grid at this scale): 7.4 -> 1.8 MB per window

@@ -24,20 +24,21 @@ __all__ = ["KERNELS", "available", "colour_index_bgr", "flow_wheel_bgr", "scene_
 
 
 def _scene_flow_py(
-    flow: np.ndarray, mid: np.ndarray, kinv: np.ndarray, depth: np.ndarray, out: np.ndarray
+    flow: np.ndarray, mid: np.ndarray, kinv: np.ndarray, depth: np.ndarray, stride: int, out: np.ndarray
 ) -> None:
-    H, W = mid.shape
-    with_depth = depth.shape[0] == H
-    for v in range(H):
-        for u in range(W):
+    with_depth = depth.shape[0] == mid.shape[0]
+    for i in range(out.shape[0]):
+        v = i * stride
+        for j in range(out.shape[1]):
+            u = j * stride
             m = mid[v, u]
             m1 = m - 1.0
             a = m1 * u + m * flow[0, v, u]
             b = m1 * v + m * flow[1, v, u]
             z = depth[v, u] if with_depth else 1.0
             for c in range(3):
-                out[v, u, c] = z * (kinv[c, 0] * u + kinv[c, 1] * v + kinv[c, 2])
-                out[v, u, 3 + c] = z * (kinv[c, 0] * a + kinv[c, 1] * b + kinv[c, 2] * m1)
+                out[i, j, c] = z * (kinv[c, 0] * u + kinv[c, 1] * v + kinv[c, 2])
+                out[i, j, 3 + c] = z * (kinv[c, 0] * a + kinv[c, 1] * b + kinv[c, 2] * m1)
 
 
 def _max_radius_py(flow: np.ndarray) -> float:
@@ -103,7 +104,7 @@ def _build() -> _Compiled:
     k = _Compiled()
     f32 = np.zeros((2, 1, 1), np.float32)
     m32 = np.ones((1, 1), np.float32)
-    k.scene_flow(f32, m32, np.eye(3), np.zeros((0, 0), np.float32), np.empty((1, 1, 6), np.float32))
+    k.scene_flow(f32, m32, np.eye(3), np.zeros((0, 0), np.float32), 1, np.empty((1, 1, 6), np.float32))
     k.max_radius(f32)
     lut = np.zeros(4, np.uint32)
     k.flow_wheel(f32, 1.0, lut, 2, np.empty((1, 1, 3), np.uint8))
@@ -128,18 +129,19 @@ def _need() -> _Compiled:
 
 
 def scene_flow_block(
-    flow: np.ndarray, mid: np.ndarray, K: np.ndarray, depth: np.ndarray | None
+    flow: np.ndarray, mid: np.ndarray, K: np.ndarray, depth: np.ndarray | None, stride: int = 1
 ) -> np.ndarray:
-    """float32 `[H, W, 6]`: point `Z0 K^-1 u~` and displacement `Z0 K^-1((M - 1) u~ + M [O, 0])`.
+    """float32 `[ceil(H / stride), ceil(W / stride), 6]`: point `Z0 K^-1 u~` and displacement
+    `Z0 K^-1((M - 1) u~ + M [O, 0])` at pixels (stride i, stride j), computed only there.
 
     flow `[2, H, W]` px, mid `[H, W]`, K `[3, 3]`, depth `[H, W]` m (NaN = unknown) or None (`Z0 = 1`).
     """
     H, W = mid.shape
-    out = np.empty((H, W, 6), np.float32)
+    out = np.empty((-(-H // stride), -(-W // stride), 6), np.float32)
     d = np.zeros((0, 0), np.float32) if depth is None else np.ascontiguousarray(depth, np.float32)
     kinv = np.ascontiguousarray(np.linalg.inv(np.asarray(K, np.float64)))
     f, m = np.ascontiguousarray(flow, np.float32), np.ascontiguousarray(mid, np.float32)
-    _need().scene_flow(f, m, kinv, d, out)
+    _need().scene_flow(f, m, kinv, d, int(stride), out)
     return out
 
 

@@ -102,10 +102,7 @@ def _motion_in_depth(out: WindowOutput, opts: OutputOptions, backend: Backend) -
 
 
 def _scene_flow(out: WindowOutput, opts: OutputOptions, backend: Backend) -> list[Stamped]:
-    stride = opts.scene_flow_stride
-    points = out.scene_flow_points
-    if stride > 1:
-        points = np.ascontiguousarray(points[::stride, ::stride])
+    points = out.scene_flow_points(opts.scene_flow_stride)
     stamp = out.job.stamp_ns
     cloud = pointcloud.scene_flow_msg(points, stamp, opts.scene_flow_frame_id or out.job.frame_id, backend)
     if not out.metric:

@@ -20,7 +20,6 @@ import math
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, replace
-from functools import cached_property
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -171,6 +170,7 @@ class WindowOutput:
     _steps: dict[int, list[tuple[int, np.ndarray, np.ndarray]]] = field(
         default_factory=dict, init=False, repr=False, compare=False
     )
+    _clouds: dict[int, np.ndarray] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def metric(self) -> bool:
@@ -212,21 +212,29 @@ class WindowOutput:
             out.append((t0_ns + (j * dt_ns) // k, flow, mid.astype(np.float32, copy=False)))
         return out
 
-    @cached_property
-    def scene_flow_points(self) -> np.ndarray:
-        """Structured `SCENE_FLOW_DTYPE` [H, W]: point `Z0 K^-1 u~` and displacement `S` over the window.
+    def scene_flow_points(self, stride: int = 1) -> np.ndarray:
+        """Structured `SCENE_FLOW_DTYPE` [ceil(H / stride), ceil(W / stride)]: point `Z0 K^-1 u~` and
+        displacement `S` over the window, at pixels (stride i, stride j).
 
         Metric (metres) with depth and K; else depth-normalised (`Z0 = 1`, positions on the unit
         plane) with the CameraInfo K or, lacking one, `nominal_intrinsics`. NaN where depth is unknown.
         """
+        if stride not in self._clouds:
+            self._clouds[stride] = self._scene_flow_points(stride)
+        return self._clouds[stride]
+
+    def _scene_flow_points(self, stride: int) -> np.ndarray:
         from emotive_core import output_kernels
         from emotive_core.scene_flow import backproject, depth_normalised_scene_flow
 
         H, W = self.job.sensor_size
         K = self.job.K if self.job.K is not None else nominal_intrinsics((H, W))
         if output_kernels.available():  # one pass into the cloud's float32 block (reference: below)
-            block = output_kernels.scene_flow_block(self.flow, self.motion_in_depth, K, self.job.depth)
+            mid, depth = self.motion_in_depth, self.job.depth
+            block = output_kernels.scene_flow_block(self.flow, mid, K, depth, stride)
             return block.view(SCENE_FLOW_DTYPE)[..., 0]
+        if stride > 1:
+            return np.ascontiguousarray(self._scene_flow_points(1)[::stride, ::stride])
         sf = depth_normalised_scene_flow(self.flow, self.motion_in_depth, K).numpy()  # [3, H, W]
         if self.job.depth is None:  # Z0 = 1: the unit-plane rays of K, computed once per K and size
             pos = _unit_rays(K.tobytes(), H, W)

@@ -136,7 +136,7 @@ def test_process_equals_the_pipeline_and_is_deterministic(carla: tuple[Path, Pat
                 # no depth topic: depth-normalised, velocity fields marked as the node marks them
                 assert pts.dtype.names == ("x", "y", "z", "vx_over_z", "vy_over_z", "vz_over_z")
                 for f, ref_f in zip(pts.dtype.names, SCENE_FLOW_DTYPE.names, strict=True):
-                    np.testing.assert_array_equal(pts[f], res.scene_flow_points[ref_f])
+                    np.testing.assert_array_equal(pts[f], res.scene_flow_points()[ref_f])
 
 
 def _expected_windows(events: np.ndarray, dt: int = DT) -> list[tuple[int, int]]:

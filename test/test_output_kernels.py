@@ -41,6 +41,18 @@ def test_scene_flow_block_equals_the_torch_rule(with_depth: bool) -> None:
     assert np.isnan(block[3, 4, 3:]).all() and not np.isnan(block[3, 4, :3]).any()
 
 
+@pytest.mark.parametrize("with_depth", [False, True])
+def test_strided_scene_flow_block_is_the_full_block_strided_bit_for_bit(with_depth: bool) -> None:
+    """`stride` computes only pixels (s i, s j), with the same arithmetic as the full block."""
+    flow, mid = _inputs()
+    depth = np.random.default_rng(2).uniform(1, 20, (H, W)).astype(np.float32) if with_depth else None
+    full = output_kernels.scene_flow_block(flow, mid, K, depth)
+    for s in (2, 3, 7, max(H, W) + 1):
+        block = output_kernels.scene_flow_block(flow, mid, K, depth, s)
+        assert block.shape == (-(-H // s), -(-W // s), 6)
+        np.testing.assert_array_equal(block, full[::s, ::s])
+
+
 @pytest.mark.parametrize("max_flow", [None, 3.0])
 def test_flow_wheel_equals_the_numpy_colour_map(
     monkeypatch: pytest.MonkeyPatch, max_flow: float | None

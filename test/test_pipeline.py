@@ -174,7 +174,7 @@ def test_scene_flow_recovers_constant_velocity_points() -> None:
     pipe.set_depth(depth)
     (job,) = pipe.feed(np.array([(0, 0, t, 1) for t in (0, 100, 200)], EVENT_DTYPE))
     out = pipe.process(job)
-    pts = out.scene_flow_points
+    pts = out.scene_flow_points()
     assert out.metric and pts.dtype == SCENE_FLOW_DTYPE and pts.shape == (H, W)
     np.testing.assert_allclose(np.stack([pts[n].ravel() for n in ("x", "y", "z")]), P0, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(
@@ -189,7 +189,7 @@ def test_scene_flow_without_depth_is_depth_normalised_with_nominal_k() -> None:
     pipe = Pipeline(Recorder(flow, mid), PipelineConfig(window_us=100), StubDecoder())
     (job,) = pipe.feed(np.array([(0, 0, t, 1) for t in (0, 100, 200)], EVENT_DTYPE))
     out = pipe.process(job)
-    pts = out.scene_flow_points
+    pts = out.scene_flow_points()
     assert not out.metric
     K = nominal_intrinsics((H, W))
     assert K[0, 0] == max(H, W) and K[0, 2] == (W - 1) / 2
@@ -207,7 +207,7 @@ def test_depth_zero_means_unknown_and_wrong_size_is_not_used() -> None:
     pipe.set_depth(d)
     pipe.set_intrinsics(nominal_intrinsics((H, W)))
     (job,) = pipe.feed(np.array([(0, 0, t, 1) for t in (0, 100, 200)], EVENT_DTYPE))
-    pts = pipe.process(job).scene_flow_points
+    pts = pipe.process(job).scene_flow_points()
     assert np.isnan(pts["z"][0, 0]) and pts["z"][1, 1] == pytest.approx(3.0)
     pipe.set_depth(np.ones((H + 1, W), np.float32))
     (job,) = pipe.feed(np.array([(0, 0, 300, 1)], EVENT_DTYPE))

@@ -92,7 +92,7 @@ def test_every_output_builds_its_message_type_for_both_backends() -> None:
     cloud = OUTPUTS["scene_flow"].build(out, OutputOptions(scene_flow_stride=3), "rosbags")[0][1]
     pts = pointcloud.pointcloud2_to_array(cloud)
     assert pts.shape == (2, 3) and pts.dtype.names[3:] == ("vx_over_z", "vy_over_z", "vz_over_z")
-    np.testing.assert_array_equal(pts["x"], out.scene_flow_points["x"][::3, ::3])
+    np.testing.assert_array_equal(pts["x"], out.scene_flow_points()["x"][::3, ::3])
     for bad in (dict(sub_steps=0), dict(scene_flow_stride=0), dict(flow_vis_max_flow=float("nan"))):
         with pytest.raises(OutputError):
             OutputOptions(**bad)  # type: ignore[arg-type]
