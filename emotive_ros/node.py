@@ -258,6 +258,9 @@ def run(args: list[str] | None = None) -> int:
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:  # rclpy's RCLError: Ctrl-C shut the context down while spin made a wait set
+        if rclpy.ok():  # (a known rclpy race, ros2/rclpy#1166); anything else is a real error
+            raise
     finally:
         if node is not None:
             node.destroy_node()
