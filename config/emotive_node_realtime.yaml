@@ -11,3 +11,7 @@
     backend: onnxruntime   # the network in ONNX Runtime: 0.65-0.71x torch eager at this size, same outputs to 3e-5 px
     num_threads: 1         # one torch thread: no over-subscription collapse when other processes share the cores
     scene_flow_stride: 2   # a 320x240 cloud (still 2.5x the model's 128x96 grid at this scale): 7.4 -> 1.8 MB per window
+    # Set your camera's size and the model warms up at start, not on the first packet (640x480: max
+    # latency 111-142 ms instead of 222-245 ms, the first window; docs/benchmarks.md):
+    # sensor_width: 640
+    # sensor_height: 480
