@@ -33,6 +33,20 @@ def _f(v: float | None) -> str:
     return "-" if v is None or not math.isfinite(v) else f"{v:.3f}"
 
 
+#: The generated page's last section; hand-written sections go between the commands and it.
+PICTURES = "## Pictures"
+
+
+def kept_sections(old: str) -> list[str]:
+    """The hand-written sections of a page this script wrote (from its first `## ` heading up to
+    `PICTURES`), kept when the page is regenerated; [] when there are none."""
+    lines = old.splitlines()
+    heads = [i for i, ln in enumerate(lines) if ln.startswith("## ")]
+    if not heads or lines[heads[0]] == PICTURES or PICTURES not in lines:
+        return []
+    return lines[heads[0] : lines.index(PICTURES)]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("reports", nargs="+", type=Path)
@@ -113,7 +127,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "",
         "Produced by `emotive-adapt` (one run per recording, the same settings for all: "
         f"{json.loads(args.reports[0].read_text())['lr']:g} learning rate, "
-        "150 steps each (a fixed count: the load of a shared CPU does not change the result), "
+        f"{' / '.join(str(n) for n in sorted({json.loads(r.read_text())['steps'] for r in args.reports}))} "
+        "steps each (a fixed count: the load of a shared CPU does not change the result), "
         "1 torch thread on a shared 2-core CPU) and `scripts/unlabelled_doc.py`. Each recording's last 30 % "
         "(by duration) is held back: never trained on, scored before and after in 100 ms windows. "
         "Flow-warp loss (FWL, Stoffregen et al. 2020): variance of the image of events warped to the window "
@@ -142,7 +157,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "    --sensor-size seq_0001_e=180x240 ...",
         "```",
         "",
-        "## Pictures",
+        *(kept_sections(args.out.read_text()) if args.out.exists() else []),
+        PICTURES,
         "",
         "Per recording: the middle held-back window's images of warped events (events per pixel, white 0, "
         "black at the 99.5th percentile of the unwarped image; titles give the blurred FWL) for the unwarped "
