@@ -78,10 +78,11 @@ class WindowPredictor(Generic[MotionT]):
 
     def warm_up(
         self, sensor_size: tuple[int, int], window_us: int, iters: int | None = None, input_scale: float = 1.0
-    ) -> None:
+    ) -> bool:
         """Pay the one-time costs (graph loading, first calls) for windows of `sensor_size` (H, W) now,
-        not on the first real window; nothing here (a model with such costs overrides it with
-        `predict_made_up_windows`)."""
+        not on the first real window; True when there were any. Nothing here (False): a model with
+        such costs overrides it with `predict_made_up_windows`."""
+        return False
 
 
 def predict_made_up_windows(
@@ -90,9 +91,9 @@ def predict_made_up_windows(
     window_us: int,
     iters: int | None = None,
     input_scale: float = 1.0,
-) -> None:
+) -> bool:
     """Predict two made-up consecutive windows of `sensor_size` (H, W) (a streaming predictor's first
-    and following-window paths), then `reset` the predictor."""
+    and following-window paths), then `reset` the predictor; True (`warm_up`'s answer)."""
     H, W = sensor_size
     rng = np.random.default_rng(0)
     n = 4096  # a few events per window, spread over the sensor and the window
@@ -107,3 +108,4 @@ def predict_made_up_windows(
         window = EventPair(parts[k - 1], parts[k], k * window_us, window_us)
         predictor.predict_window(window, (H, W), iters, input_scale)
     predictor.reset()
+    return True

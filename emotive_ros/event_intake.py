@@ -13,6 +13,7 @@ packet's decoding: a malformed one is a bad packet): 7.6-9.8 us per take instead
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections import deque
@@ -25,17 +26,19 @@ from rclpy.subscription import Subscription
 from emotive_stream.live import IntakeCounters
 from msg_adapters.event_packet_cdr import event_packet_from_cdr
 
+__all__ = ["INTAKE_PERIOD_S", "RAW_READERS", "EventIntake", "TakenByTheDecodeThread", "raw_reader"]
+
+#: The decode thread takes event packets from the subscription every this many seconds.
+INTAKE_PERIOD_S = 0.002
+
 #: Message types taken serialised, and their readers (bytes -> an object with the message's fields).
 RAW_READERS: dict[str, Callable[[bytes], Any]] = {"event_camera_msgs/msg/EventPacket": event_packet_from_cdr}
 
 
-def _type_name(msg_type: Any) -> str:
-    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
-
-__all__ = ["INTAKE_PERIOD_S", "RAW_READERS", "EventIntake", "TakenByTheDecodeThread"]
-
-#: The decode thread takes event packets from the subscription every this many seconds.
-INTAKE_PERIOD_S = 0.002
+@functools.cache
+def raw_reader(msg_type: type) -> Callable[[bytes], Any] | None:
+    """The reader of `msg_type`'s serialised messages (`RAW_READERS`), None to take it converted."""
+    return RAW_READERS.get(f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}")
 
 
 class TakenByTheDecodeThread(CallbackGroup):
@@ -95,7 +98,7 @@ class EventIntake:
         n = 0
         with self.sub_lock:
             sub = self.sub
-            reader = None if sub is None else RAW_READERS.get(_type_name(sub.msg_type))
+            reader = None if sub is None else raw_reader(sub.msg_type)
             while sub is not None and not self._stop:
                 try:
                     taken = sub.handle.take_message(sub.msg_type, reader is not None)

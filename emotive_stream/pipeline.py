@@ -26,7 +26,6 @@ import numpy as np
 
 from emotive_core.errors import EmotiveError
 from emotive_core.events import check_sensor_size
-from emotive_core.predictor import WindowPredictor
 from emotive_stream import inputs, settings
 from emotive_stream.windows import EventWindower, Reset, Window, WindowerStats
 from msg_adapters.pointcloud import SCENE_FLOW_DTYPE, make_scene_flow_points
@@ -555,13 +554,13 @@ class Pipeline:
         """Pay the predictor's one-time costs for `sensor_size` (H, W) at this config's window,
         iterations and input scale (`WindowPredictor.warm_up`); seconds spent, None for a predictor
         without a warm-up of its own (the stand-in)."""
-        warm = getattr(self.predictor, "warm_up", None)
-        if warm is None or getattr(type(self.predictor), "warm_up", None) is WindowPredictor.warm_up:
+        warm = getattr(self.predictor, "warm_up", None)  # a duck-typed predictor may have none
+        if warm is None:
             return None
         t0 = time.perf_counter()
         cfg = self.config
-        warm(sensor_size, cfg.window_us, cfg.predictor_iters, self.input_scale_for(sensor_size))
-        return time.perf_counter() - t0
+        did = warm(sensor_size, cfg.window_us, cfg.predictor_iters, self.input_scale_for(sensor_size))
+        return time.perf_counter() - t0 if did else None
 
     def run(self, msgs: Iterable[Any]) -> Iterator[WindowOutput]:
         """Offline: feed every message in order and process each job at once."""

@@ -277,12 +277,13 @@ class _WarmingPredictor(_LoggingPredictor):
 
     def warm_up(
         self, sensor_size: tuple[int, int], window_us: int, iters: int | None = None, input_scale: float = 1.0
-    ) -> None:
+    ) -> bool:
         self.threads.append(threading.current_thread().name)
         self.log.append(("warm_up", (*sensor_size, window_us, input_scale)))  # type: ignore[arg-type]
         if self.fail:
             self.fail = False
             raise RuntimeError("no graph")
+        return True
 
 
 @pytest.mark.parametrize("fail", [False, True])

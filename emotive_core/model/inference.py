@@ -326,9 +326,9 @@ class Emotive(WindowPredictor[Motion3D]):
 
     def warm_up(
         self, sensor_size: tuple[int, int], window_us: int, iters: int | None = None, input_scale: float = 1.0
-    ) -> None:
+    ) -> bool:
         """`WindowPredictor.warm_up`: torch's first calls at this size (the first window: 1.1-1.7 s)."""
-        predict_made_up_windows(self, sensor_size, window_us, iters, input_scale)
+        return predict_made_up_windows(self, sensor_size, window_us, iters, input_scale)
 
     def predict_window(
         self,

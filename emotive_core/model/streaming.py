@@ -139,11 +139,12 @@ class StreamingEmotive(WindowPredictor[Motion3D]):
 
     def warm_up(
         self, sensor_size: tuple[int, int], window_us: int, iters: int | None = None, input_scale: float = 1.0
-    ) -> None:
+    ) -> bool:
         """`WindowPredictor.warm_up` (ONNX graph and first calls); the made-up windows are not counted
         in `stats`."""
         predict_made_up_windows(self, sensor_size, window_us, iters, input_scale)
         self.stats = StreamStats()
+        return True
 
     def predict_window(
         self,
