@@ -122,13 +122,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{name}: held-back windows, blurred FWL",
         )
         pics.append(name)
+    reports = [json.loads(r.read_text()) for r in args.reports]
+    steps = " / ".join(str(n) for n in sorted({rep["steps"] for rep in reports}))
+    augment = " / ".join(f"{a:g}" for a in sorted({float(rep.get("augment", 0.0)) for rep in reports}))
     text = [
         "# Label-free scores and self-supervised adaptation on real recordings",
         "",
         "Produced by `emotive-adapt` (one run per recording, the same settings for all: "
-        f"{json.loads(args.reports[0].read_text())['lr']:g} learning rate, "
-        f"{' / '.join(str(n) for n in sorted({json.loads(r.read_text())['steps'] for r in args.reports}))} "
-        "steps each (a fixed count: the load of a shared CPU does not change the result), "
+        f"{reports[0]['lr']:g} learning rate, "
+        f"{steps} steps each (a fixed count: the load of a shared CPU does not change the result), "
+        f"training windows flipped / transposed / time-reversed with probability {augment}, "
         "1 torch thread on a shared 2-core CPU) and `scripts/unlabelled_doc.py`. Each recording's last 30 % "
         "(by duration) is held back: never trained on, scored before and after in 100 ms windows. "
         "Flow-warp loss (FWL, Stoffregen et al. 2020): variance of the image of events warped to the window "
@@ -152,7 +155,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "",
         "```bash",
         "emotive-adapt --checkpoint emotive_core/weights/default.pt --data REC [--sensor-size HxW] \\",
-        "    --out out/adapt/NAME.pt --report out/adapt/NAME.json --steps 150 --minutes 10 --threads 1",
+        f"    --out out/adapt/NAME.pt --report out/adapt/NAME.json --steps {steps} --minutes 30 --threads 1"
+        + ("" if augment == "0" else f" --augment {augment}"),
         "python scripts/unlabelled_doc.py out/adapt/*.json --out docs/unlabelled.md --img docs/img \\",
         "    --sensor-size seq_0001_e=180x240 ...",
         "```",

@@ -186,6 +186,31 @@ def test_adapt_refuses_a_recording_too_short(tmp_path) -> None:
         open_recording(rec)
 
 
+def test_adapt_refuses_an_augmentation_that_is_no_probability(tmp_path) -> None:
+    from emotive_core.unsupervised import adapt as adapt_mod
+
+    rec = tmp_path / "rec.npz"
+    _write_recording(rec)
+    with pytest.raises(adapt_mod.AdaptError, match="augment 1.5"):
+        adapt_mod.adapt("unused.pt", [rec], tmp_path / "out.pt", steps=1, augment=1.5)
+
+
+def test_sampled_windows_are_transformed_at_the_asked_rate(tmp_path) -> None:
+    """At augment 0 every sampled window is the recording's own (the sensor keeps its shape and the
+    dots move as recorded); at 1 about half are transposed (a 48 x 64 sensor becomes 64 x 48)."""
+    from emotive_core.model.config import ModelConfig
+    from emotive_core.unsupervised.training import WindowSampler, open_recording
+
+    rec_path = tmp_path / "rec.npz"
+    _write_recording(rec_path)
+    rec = open_recording(rec_path)
+    cfg = ModelConfig()
+    for augment, lo, hi in ((0.0, 0, 0), (1.0, 8, 32)):
+        sampler = WindowSampler([rec], seed=0, augment=augment)
+        transposed = sum(int(sampler.sample(cfg)[0]["voxel_curr"].shape[-1] == 48) for _ in range(40))
+        assert lo <= transposed <= hi, (augment, transposed)
+
+
 def test_eval_unlabelled_writes_the_report_and_pictures(tmp_path) -> None:
     import json
 
@@ -382,3 +407,44 @@ def test_the_deformation_term_is_zero_for_a_translation_and_one_for_a_collapse()
     out.control_points = (greville[:, None, None, None] * towards[None])[None]  # T(tau) = tau (c - x)
     want = sum(((1 - t) ** 2 - 1) ** 2 for t in DEFORM_TAUS) / len(DEFORM_TAUS)
     assert float(warp_deformation(out, [(xy, tau)])) == pytest.approx(want, rel=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("flips", "reverse", "want"),
+    [
+        ((False, False, False), False, (7.3, -4.6)),
+        ((True, False, False), False, (-7.3, -4.6)),
+        ((False, True, False), False, (7.3, 4.6)),
+        ((False, False, True), False, (-4.6, 7.3)),
+        ((True, True, True), False, (4.6, -7.3)),
+        ((False, False, False), True, (-7.3, 4.6)),
+        ((True, False, True), True, (4.6, 7.3)),
+    ],
+)
+def test_augmented_windows_move_as_the_symmetry_says(flips, reverse, want) -> None:
+    """The baseline's grid search (an independent estimate) finds the transformed motion in both
+    windows of the augmented pair; no event is lost; reversal flips polarity."""
+    from emotive_core.unsupervised.training import augment_window
+    from emotive_core.unsupervised.warp import event_coordinates
+    from emotive_core.unsupervised.windows import window_events
+
+    dt, t0 = 100_000, 100_000
+    xy0, tau0 = _moving_dots(n=12_000, seed=1)
+    xy1, tau1 = _moving_dots(n=12_000, seed=1)
+    xy1 = torch.round(xy1 + V)  # the same dots, one window later
+    keep = (xy1[:, 0] >= 0) & (xy1[:, 0] < W) & (xy1[:, 1] >= 0) & (xy1[:, 1] < H)
+    xy1, tau1 = xy1[keep], tau1[keep]
+    xy, tau = torch.cat([xy0, xy1]), torch.cat([tau0, tau1 + 1.0])
+    ev = np.empty(len(xy), EVENT_DTYPE)
+    ev["x"], ev["y"] = xy[:, 0].numpy(), xy[:, 1].numpy()
+    ev["t"] = (t0 - dt + np.floor(tau.numpy().astype(np.float64) * dt)).astype(np.int64)
+    ev["p"] = np.arange(len(ev)) % 3 == 0
+    ev = ev[np.argsort(ev["t"], kind="stable")]
+    out, size = augment_window(ev, (H, W), t0, dt, flips, reverse)
+    assert size == ((W, H) if flips[2] else (H, W))
+    assert len(out) == len(ev) and bool((np.diff(out["t"]) >= 0).all())
+    assert int(out["p"].sum()) == (len(ev) - int(ev["p"].sum()) if reverse else int(ev["p"].sum()))
+    for window in window_events(out, t0, dt):
+        wxy, wtau = event_coordinates(window, int(window["t"].min()) // dt * dt, dt)
+        v = global_translation(wxy, wtau, size)
+        assert torch.allclose(v, torch.tensor(want), atol=0.5), (v, want)

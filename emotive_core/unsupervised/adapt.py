@@ -27,7 +27,13 @@ from emotive_core.errors import EmotiveError
 from emotive_core.io_utils import atomic_write
 from emotive_core.model.inference import Emotive, load_checkpoint, save_checkpoint
 from emotive_core.unsupervised.score import WindowScore, score_window
-from emotive_core.unsupervised.training import Recording, WindowSampler, open_recording, self_supervised_loss
+from emotive_core.unsupervised.training import (
+    AUGMENT_PROBABILITY,
+    Recording,
+    WindowSampler,
+    open_recording,
+    self_supervised_loss,
+)
 from emotive_core.unsupervised.windows import HELD_BACK_FRACTION, WINDOW_US
 
 #: adaptation defaults (chosen on evbench seq 1 and atis_car, then kept for every recording)
@@ -76,16 +82,23 @@ def adapt(
     seed: int = 0,
     sensor_size: tuple[int, int] | None = None,
     progress: bool = True,
+    augment: float = AUGMENT_PROBABILITY,
+    input_scale: float | None = None,
 ) -> dict[str, Any]:
     """Fine-tune `checkpoint` on `data` within `minutes` (or `steps`), write `out`; returns the report
     (held-back scores before / after per recording and window)."""
     if not data:
         raise AdaptError("no recordings: pass --data REC [REC ...]")
+    if not 0.0 <= float(augment) <= 1.0:
+        raise AdaptError(f"augment {augment!r}: a probability in [0, 1] is expected")
     recs = [open_recording(p, sensor_size) for p in data]
+    if input_scale is not None:
+        for r in recs:
+            r.scale = float(input_scale)
     net, ckpt = load_checkpoint(checkpoint)
     before_model = Emotive(net)
     baseline_scores = {r.name: score_held_back(before_model, r, baseline=True) for r in recs}
-    sampler = WindowSampler(recs, seed)
+    sampler = WindowSampler(recs, seed, augment)
     torch.manual_seed(seed)
     net.train()
     opt = torch.optim.Adam(net.parameters(), lr=lr)
@@ -122,6 +135,7 @@ def adapt(
         "steps": step,
         "elapsed_s": time.monotonic() - t_begin,
         "lr": lr,
+        "augment": augment,
         "window_us": WINDOW_US,
         "held_back_fraction": HELD_BACK_FRACTION,
         "recordings": {},
@@ -144,6 +158,7 @@ def adapt(
         "steps": step,
         "minutes": minutes,
         "lr": lr,
+        "augment": augment,
         "loss_first": losses[0] if losses else None,
         "loss_last": losses[-1] if losses else None,
     }
@@ -188,6 +203,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sensor-size", default=None, metavar="HxW", help="for files without one in their header")
     p.add_argument("--report", default=None, help="also write the before / after report as JSON here")
     p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads")
+    p.add_argument(
+        "--input-scale",
+        type=float,
+        default=None,
+        help="scale of the network input (default: auto, the longer side at most 128 px)",
+    )
+    p.add_argument(
+        "--augment",
+        type=float,
+        default=AUGMENT_PROBABILITY,
+        metavar="P",
+        help="probability of a random flip / transpose / time reversal of a training window "
+        f"(default {AUGMENT_PROBABILITY:g}; 0: the windows as recorded)",
+    )
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -217,6 +246,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.seed,
             parse_sensor_size(args.sensor_size),
             progress=not args.no_progress,
+            augment=args.augment,
+            input_scale=args.input_scale,
         )
     except EmotiveError as exc:
         print(f"emotive-adapt: error: {exc}", file=sys.stderr)

@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from emotive_core.errors import EmotiveError
+from emotive_core.events import slice_time
 from emotive_core.model.config import ModelConfig
 from emotive_core.model.inputs import collate, prepare_inputs
 from emotive_core.representations import grid_map
@@ -29,6 +30,12 @@ from emotive_core.unsupervised.windows import (
 
 #: at most this many events of a window (evenly spaced in time) enter the loss (design choice: CPU cost)
 MAX_LOSS_EVENTS = 10_000
+#: probability that a training window is put through a random symmetry of the sensor and of time
+#: (`augment_window`; design choice: off by default). Measured with `emotive-adapt`, 600 steps on each
+#: of 7 real recordings, held-back blurred FWL: 0 was best on 4, 0.5 on 2 and 1 on 1 (faery, where
+#: without it the net memorised the training windows' directions and missed the new held-back ones);
+#: with every window transformed the small motions of evbench fell to zero flow (docs/unlabelled.md)
+AUGMENT_PROBABILITY = 0.0
 
 
 class UnlabelledDataError(EmotiveError):
@@ -72,14 +79,53 @@ def open_recording(
     return Recording(Path(path).stem, str(path), events, size, auto_input_scale(size), (lo, hi), held)
 
 
+def augment_window(
+    events: np.ndarray,
+    size: tuple[int, int],
+    t0: int,
+    window_us: int,
+    flips: tuple[bool, bool, bool],
+    reverse: bool,
+) -> tuple[np.ndarray, tuple[int, int]]:
+    """The events of `[t0 - dt, t0 + dt)` under a symmetry that maps event data to event data: the
+    sensor's dihedral group (`flips` = flip x, flip y, then transpose, which swaps `size`) and time
+    reversal about `t0` (`reverse`: `t -> 2 t0 - 1 - t`, polarity inverted, so the previous and the
+    current window trade places and every motion is negated). Returns `(events sorted by t, (H, W))`."""
+    dt = int(window_us)
+    ev = slice_time(events, t0 - dt, t0 + dt, assume_sorted=True).copy()
+    h, w = size
+    if flips[0]:
+        ev["x"] = w - 1 - ev["x"]
+    if flips[1]:
+        ev["y"] = h - 1 - ev["y"]
+    if flips[2]:
+        ev["x"], ev["y"] = ev["y"].copy(), ev["x"].copy()
+        h, w = w, h
+    if reverse:
+        ev = ev[::-1].copy()
+        ev["t"] = 2 * int(t0) - 1 - ev["t"]
+        ev["p"] = 1 - ev["p"]
+    return ev, (h, w)
+
+
 def window_batch(
-    cfg: ModelConfig, rec: Recording, t0: int, window_us: int = WINDOW_US
+    cfg: ModelConfig,
+    rec: Recording,
+    t0: int,
+    window_us: int = WINDOW_US,
+    rng: np.random.Generator | None = None,
+    augment: float = AUGMENT_PROBABILITY,
 ) -> tuple[dict[str, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]:
     """Model inputs of one window at the recording's input scale, and its events for the loss (at most
-    `MAX_LOSS_EVENTS`): `xy` in px of the input grid (pixel centres: `(x + 0.5) s - 0.5`), `tau` in [0, 1]."""
-    prev, curr = window_events(rec.events, t0, window_us)
-    grid = None if rec.scale == 1.0 else grid_map(rec.size, rec.scale)
-    size = rec.size if grid is None else grid.size
+    `MAX_LOSS_EVENTS`): `xy` in px of the input grid (pixel centres: `(x + 0.5) s - 0.5`), `tau` in [0, 1].
+    With `rng`, the window is put through a random symmetry (`augment_window`) with probability `augment`."""
+    events, size = rec.events, rec.size
+    if rng is not None and augment > 0 and rng.random() < augment:
+        flips = (bool(rng.integers(2)), bool(rng.integers(2)), bool(rng.integers(2)))
+        events, size = augment_window(events, size, t0, window_us, flips, bool(rng.integers(2)))
+    prev, curr = window_events(events, t0, window_us)
+    grid = None if rec.scale == 1.0 else grid_map(size, rec.scale)
+    size = size if grid is None else grid.size
     batch = collate([prepare_inputs(prev, curr, size, t0, window_us, cfg, grid=grid)])
     if len(curr) > MAX_LOSS_EVENTS:
         curr = curr[np.linspace(0, len(curr) - 1, MAX_LOSS_EVENTS).round().astype(np.intp)]
@@ -90,11 +136,14 @@ def window_batch(
 class WindowSampler:
     """Random training windows (uniform over recordings, then over start times) of `recordings`."""
 
-    def __init__(self, recordings: Sequence[Recording], seed: int = 0) -> None:
+    def __init__(
+        self, recordings: Sequence[Recording], seed: int = 0, augment: float = AUGMENT_PROBABILITY
+    ) -> None:
         if not recordings:
             raise UnlabelledDataError("no unlabelled recordings")
         self.recordings = list(recordings)
         self.rng = np.random.default_rng(seed)
+        self.augment = float(augment)
 
     def sample(
         self, cfg: ModelConfig, device: torch.device | str = "cpu"
@@ -102,7 +151,7 @@ class WindowSampler:
         """One window's model inputs and loss events (on `device`)."""
         rec = self.recordings[int(self.rng.integers(len(self.recordings)))]
         t0 = int(self.rng.integers(rec.train_t0[0], rec.train_t0[1] + 1))
-        batch, (xy, tau) = window_batch(cfg, rec, t0)
+        batch, (xy, tau) = window_batch(cfg, rec, t0, rng=self.rng, augment=self.augment)
         return {k: v.to(device) for k, v in batch.items()}, (xy.to(device), tau.to(device))
 
 
