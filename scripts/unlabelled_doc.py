@@ -69,9 +69,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     labels = dict(s.partition("=")[::2] for s in args.name)
     torch.set_num_threads(1)
-    sizes = {
-        k: tuple(int(x) for x in v.split("x")) for k, _, v in (s.partition("=") for s in args.sensor_size)
-    }
+    sizes: dict[str, tuple[int, int]] = {}
+    for k, _, v in (s.partition("=") for s in args.sensor_size):
+        h, _, w = v.partition("x")
+        sizes[k] = (int(h), int(w))
     rows, pics, passed = [], [], {"traj": 0, "lin": 0}
     for path in args.reports:
         rep = json.loads(path.read_text())

@@ -174,6 +174,7 @@ def test_adapt_writes_a_checkpoint_that_loads_like_any_other(tmp_path) -> None:
     r = report["recordings"]["rec"]
     assert r["held_back_windows"] == 2 and r["median"]["zero_blurred"] == 1.0
     assert r["median"]["global_translation_blurred"] > 1.0
+    assert isinstance(report["warnings"], list)
 
 
 def test_adapt_refuses_a_recording_too_short(tmp_path) -> None:
@@ -448,3 +449,21 @@ def test_augmented_windows_move_as_the_symmetry_says(flips, reverse, want) -> No
         wxy, wtau = event_coordinates(window, int(window["t"].min()) // dt * dt, dt)
         v = global_translation(wxy, wtau, size)
         assert torch.allclose(v, torch.tensor(want), atol=0.5), (v, want)
+
+
+def test_adapt_warns_of_implausible_motion_in_depth() -> None:
+    from emotive_core.unsupervised.adapt import MAX_PLAUSIBLE_ABS_LOG_MID, implausible_motion_in_depth
+
+    def rec(after: float | None) -> dict:
+        return {"median": {"before_median_abs_log_mid": 0.03, "after_median_abs_log_mid": after}}
+
+    report = {
+        "recordings": {
+            "ok": rec(0.05),
+            "edge": rec(MAX_PLAUSIBLE_ABS_LOG_MID),
+            "bad": rec(7.3),
+            "none": rec(None),
+        }
+    }
+    (line,) = implausible_motion_in_depth(report)
+    assert line.startswith("bad: median |ln M| after adaptation is 7.30") and "1.48e+03" in line

@@ -40,6 +40,10 @@ from emotive_core.unsupervised.windows import HELD_BACK_FRACTION, WINDOW_US
 LEARNING_RATE = 5e-4
 MINUTES = 3.0
 CLIP_GRAD_NORM = 1.0
+#: a held-back median |ln M| above this after adaptation is reported as implausible (design choice:
+#: M beyond 2 or 1/2 at the median event pixel within one 100 ms window; the embedded default gives
+#: 0.02-0.07 on the shared recordings, adapted nets have reached 7-14)
+MAX_PLAUSIBLE_ABS_LOG_MID = math.log(2.0)
 
 
 class AdaptError(EmotiveError):
@@ -163,6 +167,7 @@ def adapt(
         "loss_last": losses[-1] if losses else None,
     }
     save_checkpoint(out, net, extra)
+    report["warnings"] = implausible_motion_in_depth(report)
     return report
 
 
@@ -183,6 +188,24 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
             f"{m.get('after_median_abs_log_mid', math.nan):.3f} |"
         )
     return lines
+
+
+def implausible_motion_in_depth(
+    report: dict[str, Any], limit: float = MAX_PLAUSIBLE_ABS_LOG_MID
+) -> list[str]:
+    """Warnings for the recordings whose held-back median |ln M| after adaptation exceeds `limit`
+    (the loss has no term on M: adaptation can bend trajectories into nonsense M)."""
+    out = []
+    for name, r in report["recordings"].items():
+        after = r["median"].get("after_median_abs_log_mid")
+        if after is not None and math.isfinite(after) and after > limit:
+            out.append(
+                f"{name}: median |ln M| after adaptation is {after:.2f} (M off by a factor "
+                f"{math.exp(after):.3g} at the median event pixel, before: "
+                f"{r['median'].get('before_median_abs_log_mid', math.nan):.2f}); do not use this "
+                "checkpoint's motion in depth"
+            )
+    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -262,6 +285,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"(last {HELD_BACK_FRACTION:.0%} of each recording), median blurred flow-warp loss:"
     )
     print("\n".join(summary_lines(report)))
+    for line in report["warnings"]:
+        print(f"emotive-adapt: warning: {line}", file=sys.stderr)
     print(f"emotive-adapt: wrote {args.out}")
     return 0
 
