@@ -106,3 +106,33 @@ def test_a_second_refiner_loads_the_cached_graph(
     monkeypatch.setenv(onnx_backend.ONNX_CACHE_ENV, "")  # no disk cache: exported (here: refused)
     with pytest.raises(AssertionError, match="exported again"):
         run(StreamingEmotive(model, refiner=OnnxRefiner(model.net)), ev, 2 * DT)
+
+
+@needs_ort
+def test_the_runtime_optimised_graph_is_cached_and_a_damaged_one_rebuilt(
+    model: Emotive, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The first session optimises the graph and saves the result; a later one loads it with
+    optimisation off, with the same predictions bit for bit; a damaged file is optimised again."""
+    monkeypatch.setenv(onnx_backend.ONNX_CACHE_ENV, str(tmp_path))
+    ev = moving_dots(3 * DT, seed=6)
+    asked: list[bool] = []
+    options = OnnxRefiner._options
+
+    def spy(self: OnnxRefiner, optimise: bool) -> object:
+        asked.append(optimise)
+        return options(self, optimise)
+
+    monkeypatch.setattr(OnnxRefiner, "_options", spy)
+    want = run(StreamingEmotive(model, refiner=OnnxRefiner(model.net)), ev, 2 * DT)
+    (opt,) = tmp_path.glob("*.opt.onnx")
+    assert asked == [True] and opt.stat().st_size > 1000
+    assert not list(tmp_path.glob(".*.tmp"))  # written under a temporary name, then renamed
+    got = run(StreamingEmotive(model, refiner=OnnxRefiner(model.net)), ev, 2 * DT)
+    assert asked == [True, False]
+    np.testing.assert_array_equal(got.flow, want.flow)
+    opt.write_bytes(b"not an onnx graph")
+    again = run(StreamingEmotive(model, refiner=OnnxRefiner(model.net)), ev, 2 * DT)
+    assert asked == [True, False, False, True]  # the damaged file refused, then optimised again
+    np.testing.assert_array_equal(again.flow, want.flow)
+    assert opt.stat().st_size > 1000  # replaced by a good one

@@ -15,7 +15,9 @@ density sort of the knots) emitted as ONNX TopK, whose ties keep the lower index
 order). One session per (input shape, iterations), built on first use and kept. The export (~5-7 s
 at 96 x 128) is cached on disk, keyed by the weights, the config, the shapes, the iteration count and
 the torch / opset versions (`ONNX_CACHE_ENV`, default `~/.cache/emotive_ros/onnx`; written atomically;
-not writable: memory only), so a restarted node builds its session in well under a second.
+not writable: memory only), so a restarted node builds its session in well under a second. ONNX
+Runtime's own graph optimisation of it (~0.2 s at the real-time profile's shape) is cached beside it
+too, keyed also by the runtime's version and the CPU, and loaded with optimisation off (~0.03 s).
 Needs the `onnxruntime` package (`BackendUnavailableError` names it where it is missing).
 """
 
@@ -213,12 +215,13 @@ class OnnxRefiner:
             h.update(src.read_bytes())
         return h.hexdigest()
 
-    def _exported(self, iters: int, feed: dict[str, Tensor]) -> bytes:
-        """The graph's ONNX bytes: from the disk cache, else exported (and cached where it can be)."""
+    def _exported(self, iters: int, feed: dict[str, Tensor]) -> tuple[bytes, Path | None]:
+        """The graph's ONNX bytes (from the disk cache, else exported and cached where it can be) and
+        its cache path (None without a cache)."""
         folder = cache_dir()
         path = folder / f"{self._graph_key(iters, feed)}.onnx" if folder is not None else None
         if path is not None and path.is_file():
-            return path.read_bytes()
+            return path.read_bytes(), path
         model = export_onnx(RefineGraph(self.net, iters, tuple(feed), stream=True), feed)
         if path is not None:
             try:
@@ -226,15 +229,61 @@ class OnnxRefiner:
                     tmp.write_bytes(model)
             except OSError as err:  # a read-only home: keep it in memory only
                 _log.warning("ONNX graph cache %s not writable (%s): exported at each start", folder, err)
-        return model
+        return model, path
 
-    def _session(self, iters: int, feed: dict[str, Tensor]) -> Any:
+    def _options(self, optimise: bool) -> Any:
         import onnxruntime as ort
 
-        model = self._exported(iters, feed)
         so = ort.SessionOptions()
         so.intra_op_num_threads = self.threads
         so.inter_op_num_threads = 1
         so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         so.log_severity_level = 3  # errors only
-        return ort.InferenceSession(model, so, providers=["CPUExecutionProvider"])
+        if not optimise:
+            so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+        return so
+
+    def _session(self, iters: int, feed: dict[str, Tensor]) -> Any:
+        """A session of the graph. ONNX Runtime's own graph optimisation (~0.2 s at the real-time
+        profile's shape) is done once: its result is cached beside the graph, keyed also by the
+        runtime's version and this CPU (its layout rewrites are hardware-specific), and loaded with
+        optimisation off (~0.03 s; the same outputs bit for bit and the same speed, measured)."""
+        import onnxruntime as ort
+
+        model, path = self._exported(iters, feed)
+        providers = ["CPUExecutionProvider"]
+        optimised = path.with_name(f"{path.stem}-{_runtime_key()}.opt.onnx") if path is not None else None
+        if optimised is not None and optimised.is_file():
+            with contextlib.suppress(Exception):  # a damaged file: optimise again below
+                return ort.InferenceSession(str(optimised), self._options(False), providers=providers)
+        so = self._options(True)
+        tmp = optimised.with_name(f".{optimised.name}.{os.getpid()}.tmp") if optimised is not None else None
+        if tmp is not None:
+            so.optimized_model_filepath = str(tmp)
+        try:
+            session = ort.InferenceSession(model, so, providers=providers)
+        finally:
+            if tmp is not None and optimised is not None:
+                try:
+                    if tmp.is_file():
+                        os.replace(tmp, optimised)
+                except OSError:  # a read-only cache: optimised at each start
+                    with contextlib.suppress(OSError):
+                        tmp.unlink()
+        return session
+
+
+def _runtime_key() -> str:
+    """16 hex digits naming the ONNX Runtime version and this CPU (model name and feature flags)."""
+    import platform
+
+    import onnxruntime as ort
+
+    cpu = platform.machine()
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("model name", "flags")):
+                cpu += line
+            if line.startswith("flags"):
+                break
+    return hashlib.sha256(f"{ort.__version__} {cpu}".encode()).hexdigest()[:16]
