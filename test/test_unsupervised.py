@@ -467,3 +467,40 @@ def test_adapt_warns_of_implausible_motion_in_depth() -> None:
     }
     (line,) = implausible_motion_in_depth(report)
     assert line.startswith("bad: median |ln M| after adaptation is 7.30") and "1.48e+03" in line
+
+
+def test_adapt_sums_the_gradients_of_k_windows_per_step(tmp_path, monkeypatch) -> None:
+    from tiny_model import TINY
+
+    from emotive_core.model.inference import Emotive
+    from emotive_core.unsupervised import adapt as adapt_mod
+    from emotive_core.unsupervised.training import WindowSampler
+
+    src = tmp_path / "tiny.pt"
+    Emotive.from_config({"variant": "emotive", **TINY}, seed=0).save_checkpoint(src)
+    rec = tmp_path / "rec.npz"
+    _write_recording(rec)
+    with pytest.raises(adapt_mod.AdaptError, match="windows_per_step 0"):
+        adapt_mod.adapt(src, [rec], tmp_path / "out.pt", steps=1, windows_per_step=0)
+    sampled = []
+    sample = WindowSampler.sample
+
+    def counting(self, cfg, device="cpu"):
+        sampled.append(1)
+        return sample(self, cfg, device)
+
+    monkeypatch.setattr(WindowSampler, "sample", counting)
+    steps = []
+    step = torch.optim.Adam.step
+
+    def counting_step(self, *a, **k):
+        steps.append(1)
+        return step(self, *a, **k)
+
+    monkeypatch.setattr(torch.optim.Adam, "step", counting_step)
+    report = adapt_mod.adapt(
+        src, [rec], tmp_path / "out.pt", minutes=None, steps=2, windows_per_step=3, progress=False,
+        input_scale=0.5,
+    )  # fmt: skip
+    assert (len(sampled), len(steps), report["steps"], report["windows_per_step"]) == (6, 2, 2, 3)
+    assert report["recordings"]["rec"]["input_scale"] == 0.5  # auto would be 1 on this 48 x 64 sensor

@@ -88,11 +88,14 @@ def adapt(
     progress: bool = True,
     augment: float = AUGMENT_PROBABILITY,
     input_scale: float | None = None,
+    windows_per_step: int = 1,
 ) -> dict[str, Any]:
     """Fine-tune `checkpoint` on `data` within `minutes` (or `steps`), write `out`; returns the report
     (held-back scores before / after per recording and window)."""
     if not data:
         raise AdaptError("no recordings: pass --data REC [REC ...]")
+    if int(windows_per_step) < 1:
+        raise AdaptError(f"windows_per_step {windows_per_step!r}: at least 1 is expected")
     if not 0.0 <= float(augment) <= 1.0:
         raise AdaptError(f"augment {augment!r}: a probability in [0, 1] is expected")
     recs = [open_recording(p, sensor_size) for p in data]
@@ -115,13 +118,20 @@ def adapt(
         bar = tqdm(total=steps, desc="emotive-adapt", unit="step", dynamic_ncols=True)
     step, losses = 0, []
     while (steps is None or step < steps) and (budget_s is None or time.monotonic() - t_begin < budget_s):
-        batch, events = sampler.sample(net.cfg)
-        if events[0].shape[0] < 2:
+        opt.zero_grad(set_to_none=True)
+        used = 0
+        loss = torch.zeros(())
+        for _ in range(windows_per_step):  # gradients of several windows summed, then one step
+            batch, events = sampler.sample(net.cfg)
+            if events[0].shape[0] < 2:
+                continue
+            loss_w, parts = self_supervised_loss(net, batch, events)
+            (loss_w / windows_per_step).backward()
+            loss = loss + loss_w.detach() / windows_per_step
+            used += 1
+        if used == 0:
             step += 1
             continue
-        loss, parts = self_supervised_loss(net, batch, events)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), CLIP_GRAD_NORM)
         opt.step()
         step += 1
@@ -140,6 +150,7 @@ def adapt(
         "elapsed_s": time.monotonic() - t_begin,
         "lr": lr,
         "augment": augment,
+        "windows_per_step": windows_per_step,
         "window_us": WINDOW_US,
         "held_back_fraction": HELD_BACK_FRACTION,
         "recordings": {},
@@ -233,6 +244,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="scale of the network input (default: auto, the longer side at most 128 px)",
     )
     p.add_argument(
+        "--windows-per-step",
+        type=int,
+        default=1,
+        metavar="K",
+        help="windows whose gradients are summed for each optimiser step (default 1)",
+    )
+    p.add_argument(
         "--augment",
         type=float,
         default=AUGMENT_PROBABILITY,
@@ -271,6 +289,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             progress=not args.no_progress,
             augment=args.augment,
             input_scale=args.input_scale,
+            windows_per_step=args.windows_per_step,
         )
     except EmotiveError as exc:
         print(f"emotive-adapt: error: {exc}", file=sys.stderr)
