@@ -73,9 +73,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     for k, _, v in (s.partition("=") for s in args.sensor_size):
         h, _, w = v.partition("x")
         sizes[k] = (int(h), int(w))
+    reports = [json.loads(path.read_text()) for path in args.reports]
     rows, pics, passed = [], [], {"traj": 0, "lin": 0}
-    for path in args.reports:
-        rep = json.loads(path.read_text())
+    for rep in reports:
         ((stem, r),) = rep["recordings"].items()
         name = labels.get(stem, f"{Path(r['path']).parent.name}_{stem}")
         m = r["median"]
@@ -123,7 +123,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{name}: held-back windows, blurred FWL",
         )
         pics.append(name)
-    reports = [json.loads(r.read_text()) for r in args.reports]
     steps = " / ".join(str(n) for n in sorted({rep["steps"] for rep in reports}))
     augment = " / ".join(f"{a:g}" for a in sorted({float(rep.get("augment", 0.0)) for rep in reports}))
     text = [

@@ -24,6 +24,7 @@ Needs the `onnxruntime` package (`BackendUnavailableError` names it where it is 
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import importlib.util
 import io
@@ -252,27 +253,25 @@ class OnnxRefiner:
 
         model, path = self._exported(iters, feed)
         providers = ["CPUExecutionProvider"]
-        optimised = path.with_name(f"{path.stem}-{_runtime_key()}.opt.onnx") if path is not None else None
-        if optimised is not None and optimised.is_file():
+        if path is None:
+            return ort.InferenceSession(model, self._options(True), providers=providers)
+        optimised = path.with_name(f"{path.stem}-{_runtime_key()}.opt.onnx")
+        if optimised.is_file():
             with contextlib.suppress(Exception):  # a damaged file: optimise again below
                 return ort.InferenceSession(str(optimised), self._options(False), providers=providers)
         so = self._options(True)
-        tmp = optimised.with_name(f".{optimised.name}.{os.getpid()}.tmp") if optimised is not None else None
-        if tmp is not None:
-            so.optimized_model_filepath = str(tmp)
+        tmp = optimised.with_name(f".{optimised.name}.{os.getpid()}.tmp")
+        so.optimized_model_filepath = str(tmp)
+        session = ort.InferenceSession(model, so, providers=providers)
         try:
-            session = ort.InferenceSession(model, so, providers=providers)
-        finally:
-            if tmp is not None and optimised is not None:
-                try:
-                    if tmp.is_file():
-                        os.replace(tmp, optimised)
-                except OSError:  # a read-only cache: optimised at each start
-                    with contextlib.suppress(OSError):
-                        tmp.unlink()
+            os.replace(tmp, optimised)
+        except OSError:  # a read-only cache: optimised at each start
+            with contextlib.suppress(OSError):
+                tmp.unlink()
         return session
 
 
+@functools.cache
 def _runtime_key() -> str:
     """16 hex digits naming the ONNX Runtime version and this CPU (model name and feature flags)."""
     import platform

@@ -98,10 +98,7 @@ def adapt(
         raise AdaptError(f"windows_per_step {windows_per_step!r}: at least 1 is expected")
     if not 0.0 <= float(augment) <= 1.0:
         raise AdaptError(f"augment {augment!r}: a probability in [0, 1] is expected")
-    recs = [open_recording(p, sensor_size) for p in data]
-    if input_scale is not None:
-        for r in recs:
-            r.scale = float(input_scale)
+    recs = [open_recording(p, sensor_size, input_scale=input_scale) for p in data]
     net, ckpt = load_checkpoint(checkpoint)
     before_model = Emotive(net)
     baseline_scores = {r.name: score_held_back(before_model, r, baseline=True) for r in recs}

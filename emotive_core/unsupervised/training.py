@@ -60,9 +60,11 @@ def open_recording(
     sensor_size: tuple[int, int] | None = None,
     hold_back: bool = True,
     window_us: int = WINDOW_US,
+    input_scale: float | None = None,
 ) -> Recording:
     """Load `path`; training windows start in `[t_first + dt, t_split - dt]` and the held-back
-    windows from `t_split` on (`hold_back`, the last `HELD_BACK_FRACTION`), else the whole recording."""
+    windows from `t_split` on (`hold_back`, the last `HELD_BACK_FRACTION`), else the whole recording;
+    the network input's scale is `input_scale`, else `auto_input_scale` of the sensor."""
     events, size = load_events(path, sensor_size)
     if events.size == 0:
         raise UnlabelledDataError(f"{path}: the recording has no events")
@@ -76,7 +78,8 @@ def open_recording(
             + (f"{1 - HELD_BACK_FRACTION:.0%} and hold back {HELD_BACK_FRACTION:.0%} " if hold_back else "")
             + f"in {window_us / 1e3:g} ms windows (plus the one before)"
         )
-    return Recording(Path(path).stem, str(path), events, size, auto_input_scale(size), (lo, hi), held)
+    scale = auto_input_scale(size) if input_scale is None else float(input_scale)
+    return Recording(Path(path).stem, str(path), events, size, scale, (lo, hi), held)
 
 
 def augment_window(
