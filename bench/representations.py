@@ -28,14 +28,14 @@ import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
-from collections.abc import Callable, Iterator  # noqa: E402
-from contextlib import contextmanager  # noqa: E402
+from collections.abc import Callable  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from emotive_core.events import EVENT_DTYPE  # noqa: E402
+from emotive_core.numba_kernels import numpy_path  # noqa: E402
 from emotive_core.representations import (  # noqa: E402
     backend,
     event_kymograph,
@@ -108,20 +108,6 @@ def median_ms(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
 
 VOXEL_TARGET_MEV_S = 20.0  # issue 2: voxel alone, integer coordinates, per core
 FUSED_TARGET_RATIO = 10.0  # issue 2: voxel + kymograph together vs the E-RAFT baseline
-
-
-@contextmanager
-def numpy_path() -> Iterator[None]:
-    """Force the numpy fallback (EMOTIVE_NO_NUMBA=1) inside the block."""
-    old = os.environ.get("EMOTIVE_NO_NUMBA")
-    os.environ["EMOTIVE_NO_NUMBA"] = "1"
-    try:
-        yield
-    finally:
-        if old is None:
-            del os.environ["EMOTIVE_NO_NUMBA"]
-        else:
-            os.environ["EMOTIVE_NO_NUMBA"] = old
 
 
 def on_numpy(fn: Callable[[], object]) -> Callable[[], object]:

@@ -13,12 +13,13 @@ without the on-disk cache and a warning says so.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import threading
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any, Generic, Literal, ParamSpec, TypeAlias, TypeVar
 
 import numpy as np
@@ -33,6 +34,7 @@ __all__ = [
     "LazyKernels",
     "jit",
     "numba_disabled",
+    "numpy_path",
     "readonly",
 ]
 
@@ -54,6 +56,21 @@ class KernelBackendError(EmotiveError):
 def numba_disabled() -> bool:
     """`EMOTIVE_NO_NUMBA` set to anything but "" or "0" forces the numpy path."""
     return os.environ.get("EMOTIVE_NO_NUMBA", "") not in ("", "0")
+
+
+@contextlib.contextmanager
+def numpy_path() -> Iterator[None]:
+    """Force the numpy path (`EMOTIVE_NO_NUMBA=1`) inside the block (tests and benches cross-check
+    the two paths)."""
+    old = os.environ.get("EMOTIVE_NO_NUMBA")
+    os.environ["EMOTIVE_NO_NUMBA"] = "1"
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["EMOTIVE_NO_NUMBA"]
+        else:
+            os.environ["EMOTIVE_NO_NUMBA"] = old
 
 
 def jit(fn: Callable[P, R], *, fastmath: bool | set[str] = False) -> Callable[P, R]:

@@ -2,13 +2,17 @@
 # Issue 17's tables (docs/fidelity.md): every row trained by the same command and budget, then one
 # emotive-eval run over all of them on the test split (and one on the val split, where sigma is chosen).
 #
-#   [ONLY="row ..."] [TEST_SAMPLES=N] [VAL_SAMPLES=N] scripts/fidelity_runs.sh DATA OUT STEPS [JOBS]
+#   [ONLY="row ..."] [MAX_MINUTES=M] [UNTIL=TIME] [TEST_SAMPLES=N] [VAL_SAMPLES=N] scripts/fidelity_runs.sh DATA OUT STEPS [JOBS]
 #   e.g. scripts/fidelity_runs.sh out/data/synth96x128 out/fidelity 100 2
 #
 # DATA: an emotive-generate dataset (train_cpu_small's: 60 x 20 samples at 96 x 128, seed 0);
 # STEPS: the OneCycle length of every run; JOBS: runs side by side (1 torch thread + 1 loader each);
 # ONLY: train these rows only (default: all); TEST_SAMPLES / VAL_SAMPLES: evaluate that many samples
-# per split, evenly spread (default: all; 0 skips the split). Every row with a model.pt is evaluated.
+# per split, evenly spread (default: all; 0 skips the split). MAX_MINUTES: each run stops cleanly
+# after that many minutes and the next call resumes it (OUT/<row>/checkpoint_last.pt), so a 2,000-step
+# table can span several sessions. UNTIL (a time `date -d` reads, e.g. 21:45): no run goes past
+# it (a run that would get less than 5 minutes is not started). A row is done when its run reached STEPS (OUT/<row>.done); only
+# done rows are evaluated, and the evaluation runs only once every selected row is done.
 set -euo pipefail
 DATA=${1:?DATA}
 OUT=${2:?OUT}
@@ -37,20 +41,41 @@ train_row() {
   local name=$1; shift
   local sets=()
   for kv in "$@"; do sets+=(--set "$kv"); done
-  [ -f "$OUT/$name/model.pt" ] && return 0
+  [ -f "$OUT/$name.done" ] && return 0
+  local more=()
+  [ -f "$OUT/$name/checkpoint_last.pt" ] && more+=(--resume)
+  local minutes=${MAX_MINUTES:-}
+  if [ -n "${UNTIL:-}" ]; then
+    local left=$(( ($(date -d "$UNTIL" +%s) - $(date +%s)) / 60 ))
+    [ "$left" -lt 5 ] && { echo "not started $name: $UNTIL is too close"; return 0; }
+    [ -z "$minutes" ] || [ "$left" -lt "$minutes" ] && minutes=$left
+  fi
+  [ -n "$minutes" ] && more+=(--max-minutes "$minutes")
   OMP_NUM_THREADS=1 "$PY" -m emotive_core.train --config train_cpu_small --data "$DATA" --out "$OUT/$name" \
-    --steps "$STEPS" --threads 1 --no-progress "${sets[@]}" > "$OUT/$name.log" 2>&1
-  echo "trained $name"
+    --steps "$STEPS" --threads 1 --no-progress "${more[@]}" "${sets[@]}" >> "$OUT/$name.log" 2>&1
+  if grep -q "(steps)" "$OUT/$name.log"; then
+    touch "$OUT/$name.done"
+    echo "trained $name"
+  else
+    echo "paused $name: $(grep 'stopped at step' "$OUT/$name.log" | tail -1)"
+  fi
 }
 export -f train_row
-export OUT DATA STEPS PY
+export OUT DATA STEPS PY MAX_MINUTES UNTIL
 if [ -n "${ONLY:-}" ]; then
   ROWS=$(echo "$ROWS" | grep -E "^($(echo "$ONLY" | tr ' ' '|')) ")
 fi
 [ -z "$ROWS" ] || echo "$ROWS" | xargs -P "$JOBS" -L 1 bash -c 'train_row "$@"' _
 
+for name in $(echo "$ROWS" | cut -d' ' -f1); do
+  [ -f "$OUT/$name.done" ] || { echo "not evaluated yet: $name is not done (run this again)"; exit 0; }
+done
 ckpts=()
-for d in "$OUT"/*/model.pt; do [ -f "$d" ] && ckpts+=(--checkpoint "$(basename "$(dirname "$d")")=$d"); done
+for done in "$OUT"/*.done; do
+  [ -f "$done" ] || continue
+  name=$(basename "$done" .done)
+  ckpts+=(--checkpoint "$name=$OUT/$name/model.pt")
+done
 for split in test val; do
   n=$([ "$split" = test ] && echo "${TEST_SAMPLES:-}" || echo "${VAL_SAMPLES:-}")
   [ "$n" = 0 ] && continue

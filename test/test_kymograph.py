@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from numba_paths import numpy_path
+from numba_paths import numpy_path, random_windows
 
 from emotive_core.events import InvalidEventsError, make_events
 from emotive_core.representations import (
@@ -228,27 +228,10 @@ def test_bad_parameters_raise() -> None:
 # ---------------------------------------------------------------- numba path against the numpy path
 
 
-@st.composite
-def windows(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, tuple[int, int], int, int]:
-    """Small random windows (window ends included); rectified xy with some events off the sensor."""
-    height, width = draw(st.integers(1, 6)), draw(st.integers(1, 7))
-    t0 = draw(st.sampled_from([0, -40_000, 3, 1_600_000_000_000_000]))
-    span = draw(st.integers(1, 10**6))
-    n = draw(st.integers(0, 50))
-    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
-    t = rng.integers(t0, t0 + span + 1, n)
-    if n >= 2:
-        t[:2] = [t0, t0 + span]
-    ev = make_events(rng.integers(0, width, n), rng.integers(0, height, n), t, rng.integers(0, 2, n))
-    xy = np.stack([rng.uniform(-1.5, width + 0.5, n), rng.uniform(-1.5, height + 0.5, n)], axis=1)
-    xy[: n // 4] = np.round(xy[: n // 4])
-    return ev, xy, (height, width), t0, t0 + span
-
-
 @pytest.mark.usefixtures("require_numba")
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    windows(),
+    random_windows(),
     st.integers(1, 30),
     st.sampled_from([0.0, 0.5, 1.0, 2.5]),
     st.integers(1, 8),
