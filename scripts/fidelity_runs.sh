@@ -30,12 +30,13 @@ emotive_exclude model.temporal_offset=centres model.first_block=exclude
 uniform model.variant=uniform
 spatial model.variant=spatial
 sigma_10 model.kymo_sigma=10.0
-sigma_10us model.kymo_sigma=0.012
+sigma_1 model.kymo_sigma=1.0
 sigma_2 model.kymo_sigma=2.0
 sigma_0.5 model.kymo_sigma=0.5
 EOF
 )
-# sigma_10us: the paper's "10" read in microseconds, 10 / 833.3 us per bin = 0.012 bins (no blur)
+# the sigma ablation's 10 us row (the paper's "10" read in microseconds, 10 / 833.3 us per bin =
+# 0.012 bins, no blur) is emotive_remap: train_cpu_small's kymo_sigma is 0.012
 
 train_row() {
   local name=$1; shift
