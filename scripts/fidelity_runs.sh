@@ -11,8 +11,8 @@
 # per split, evenly spread (default: all; 0 skips the split). MAX_MINUTES: each run stops cleanly
 # after that many minutes and the next call resumes it (OUT/<row>/checkpoint_last.pt), so a 2,000-step
 # table can span several sessions. UNTIL (a time `date -d` reads, e.g. 21:45): no run goes past
-# it (a run that would get less than 5 minutes is not started). A row is done when its run reached STEPS (OUT/<row>.done); only
-# done rows are evaluated, and the evaluation runs only once every selected row is done.
+# it (a run that would get less than 5 minutes is not started). A row is done when its log says it
+# reached STEPS; only done rows are evaluated, and only once every selected row is done.
 set -euo pipefail
 DATA=${1:?DATA}
 OUT=${2:?OUT}
@@ -38,30 +38,31 @@ EOF
 # the sigma ablation's 10 us row (the paper's "10" read in microseconds, 10 / 833.3 us per bin =
 # 0.012 bins, no blur) is emotive_remap: train_cpu_small's kymo_sigma is 0.012
 
+row_done() { grep -qs "(steps)" "$OUT/$1.log"; }  # its run reached STEPS
+
 train_row() {
   local name=$1; shift
   local sets=()
   for kv in "$@"; do sets+=(--set "$kv"); done
-  [ -f "$OUT/$name.done" ] && return 0
+  row_done "$name" && return 0
   local more=()
   [ -f "$OUT/$name/checkpoint_last.pt" ] && more+=(--resume)
   local minutes=${MAX_MINUTES:-}
   if [ -n "${UNTIL:-}" ]; then
     local left=$(( ($(date -d "$UNTIL" +%s) - $(date +%s)) / 60 ))
     [ "$left" -lt 5 ] && { echo "not started $name: $UNTIL is too close"; return 0; }
-    [ -z "$minutes" ] || [ "$left" -lt "$minutes" ] && minutes=$left
+    if [ -z "$minutes" ] || [ "$left" -lt "$minutes" ]; then minutes=$left; fi
   fi
   [ -n "$minutes" ] && more+=(--max-minutes "$minutes")
   OMP_NUM_THREADS=1 "$PY" -m emotive_core.train --config train_cpu_small --data "$DATA" --out "$OUT/$name" \
     --steps "$STEPS" --threads 1 --no-progress "${more[@]}" "${sets[@]}" >> "$OUT/$name.log" 2>&1
-  if grep -q "(steps)" "$OUT/$name.log"; then
-    touch "$OUT/$name.done"
+  if row_done "$name"; then
     echo "trained $name"
   else
     echo "paused $name: $(grep 'stopped at step' "$OUT/$name.log" | tail -1)"
   fi
 }
-export -f train_row
+export -f row_done train_row
 export OUT DATA STEPS PY MAX_MINUTES UNTIL
 if [ -n "${ONLY:-}" ]; then
   ROWS=$(echo "$ROWS" | grep -E "^($(echo "$ONLY" | tr ' ' '|')) ")
@@ -69,12 +70,12 @@ fi
 [ -z "$ROWS" ] || echo "$ROWS" | xargs -P "$JOBS" -L 1 bash -c 'train_row "$@"' _
 
 for name in $(echo "$ROWS" | cut -d' ' -f1); do
-  [ -f "$OUT/$name.done" ] || { echo "not evaluated yet: $name is not done (run this again)"; exit 0; }
+  row_done "$name" || { echo "not evaluated yet: $name is not done (run this again)"; exit 0; }
 done
 ckpts=()
-for done in "$OUT"/*.done; do
-  [ -f "$done" ] || continue
-  name=$(basename "$done" .done)
+for log in "$OUT"/*.log; do
+  name=$(basename "$log" .log)
+  row_done "$name" || continue
   ckpts+=(--checkpoint "$name=$OUT/$name/model.pt")
 done
 for split in test val; do
