@@ -9,7 +9,6 @@ it to `SUBCOMMANDS`. Typed errors (EmotiveError) print one line and exit with co
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 from collections.abc import Callable, Sequence
 from datetime import UTC
@@ -19,6 +18,7 @@ from typing import TypedDict
 import numpy as np
 
 from emotive_core.errors import EmotiveError
+from emotive_ros import interrupts
 
 __all__ = ["SUBCOMMANDS", "build_parser", "export_events", "main", "write_events_h5", "write_events_npz"]
 
@@ -262,14 +262,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM / SIGHUP, raised like Ctrl-C so that partial outputs are removed on the way out."""
-
-
-def _on_signal(signum: int, _frame: object) -> None:
-    raise Terminated(signal.Signals(signum).name)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point `emotive-bag`.
 
@@ -279,8 +271,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     parser = build_parser()
     args = parser.parse_args(argv)
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, _on_signal)
+    interrupts.install()
     try:
         return int(args.func(args))
     except (EmotiveError, FileExistsError) as err:
@@ -290,9 +281,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"emotive-bag {args.command}: error: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as err:
-        name = str(err) if isinstance(err, Terminated) else "SIGINT"
+        status = interrupts.handling(err)
+        name = interrupts.signal_name(err)
         print(f"emotive-bag {args.command}: interrupted ({name}); partial outputs removed", file=sys.stderr)
-        return 128 + int(getattr(signal, name))
+        return status
+    finally:
+        interrupts.uninstall()
 
 
 if __name__ == "__main__":

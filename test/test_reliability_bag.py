@@ -273,9 +273,63 @@ def test_bag_tool_keyboard_interrupt_is_one_line(
 
     monkeypatch.setattr(tool, "run_info", interrupted)
     monkeypatch.setattr(tool, "SUBCOMMANDS", [tool.add_info])
+    monkeypatch.setattr(sys, "unraisablehook", sys.unraisablehook)  # main replaces it once interrupted
     assert tool.main(["info", str(tmp_path)]) == 130
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["emotive-bag info: interrupted (SIGINT); partial outputs removed"]
+
+
+def _interrupted_info(tmp_path: Path, work: str) -> subprocess.CompletedProcess:
+    """`emotive-bag info` in a subprocess whose subcommand is `work(*a, **k)`, defined in `work`."""
+    script = "import os, signal, sys, time\nimport emotive_ros.bag_tool as tool\n" + work + """
+tool.run_info = work
+tool.SUBCOMMANDS = [tool.add_info]
+sys.exit(tool.main(["info", sys.argv[1]]))
+"""
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    return subprocess.run(
+        [sys.executable, "-c", script, str(tmp_path)], env=env, capture_output=True, text=True, timeout=60
+    )
+
+
+HUP_LINE = "emotive-bag info: interrupted (SIGHUP); partial outputs removed"
+
+
+def test_a_signal_swallowed_by_a_finaliser_is_delivered_again(tmp_path: Path) -> None:
+    """A handler that runs inside a __del__ or a ctypes callback (llvmlite's, while numba compiles)
+    raises into an unraisable context: without a second delivery the run ignored SIGHUP."""
+    res = _interrupted_info(tmp_path, """
+class Victim:
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIGHUP)
+        for _ in range(1000):  # the handler runs here, inside the finaliser
+            pass
+def work(*a, **k):
+    Victim()
+    for _ in range(500):  # 5 s of work the signal must stop
+        time.sleep(0.01)
+    return 0
+""")
+    assert res.returncode == 128 + signal.SIGHUP, res.stderr
+    assert res.stderr.strip().splitlines() == [HUP_LINE]
+
+
+def test_interrupt_inside_a_constructor_still_ends_on_the_one_line(tmp_path: Path) -> None:
+    """A signal inside llvmlite's constructors leaves objects whose __del__ fails at exit; that
+    noise must not follow the one line (it did: a flaky SIGHUP test on a cold numba cache)."""
+    res = _interrupted_info(tmp_path, """
+kept = []
+class HalfBuilt:  # like llvmlite's ObjectRef: __del__ needs what __init__ never set
+    def __init__(self):
+        kept.append(self)
+        raise tool.interrupts.Terminated("SIGHUP")
+    def __del__(self):
+        self._ptr.close()
+def work(*a, **k):
+    HalfBuilt()
+""")
+    assert res.returncode == 128 + signal.SIGHUP, res.stderr
+    assert res.stderr.strip().splitlines() == [HUP_LINE]
 
 
 # -------------------------------------------------------------- 8. undecodable bags, CRC
