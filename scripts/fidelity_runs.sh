@@ -49,7 +49,10 @@ train_row() {
   [ -f "$OUT/$name/checkpoint_last.pt" ] && more+=(--resume)
   local minutes=${MAX_MINUTES:-}
   if [ -n "${UNTIL:-}" ]; then
-    local left=$(( ($(date -d "$UNTIL" +%s) - $(date +%s)) / 60 ))
+    local until_s; until_s=$(date -d "$UNTIL" +%s)
+    # a clock time already past today means tomorrow's (UNTIL=00:50 given at 22:30)
+    [ "$until_s" -lt "$(date +%s)" ] && until_s=$(date -d "tomorrow $UNTIL" +%s)
+    local left=$(( (until_s - $(date +%s)) / 60 ))
     [ "$left" -lt 5 ] && { echo "not started $name: $UNTIL is too close"; return 0; }
     if [ -z "$minutes" ] || [ "$left" -lt "$minutes" ]; then minutes=$left; fi
   fi
