@@ -41,6 +41,7 @@ from emotive_core.errors import EmotiveError
 from emotive_core.io_utils import atomic_write
 from emotive_core.metrics import MetricAccumulator
 from emotive_core.scoring import WindowTruth, score_window
+from emotive_core.unsupervised.score import AUTO_INPUT_SIDE_PX
 
 if TYPE_CHECKING:
     from emotive_core.model.emotive import EmotiveNet
@@ -321,7 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--unlabelled", nargs="+", default=None, metavar="REC",
                    help="score on recordings without labels (flow-warp loss in 100 ms windows) instead")
     p.add_argument("--input-scale", type=float, default=None,
-                   help="--unlabelled: network input scale (default: longer side 160 px)")
+                   help=f"--unlabelled: network input scale (default: longer side <= {AUTO_INPUT_SIDE_PX}px)")
     p.add_argument("--sensor-size", default=None, metavar="HxW",
                    help="--unlabelled: sensor size for files without one")
     p.add_argument("--split", default="test", help="train, val or test (default test)")

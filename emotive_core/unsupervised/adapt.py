@@ -26,7 +26,7 @@ import torch
 from emotive_core.errors import EmotiveError
 from emotive_core.io_utils import atomic_write
 from emotive_core.model.inference import Emotive, load_checkpoint, save_checkpoint
-from emotive_core.unsupervised.score import WindowScore, score_window
+from emotive_core.unsupervised.score import AUTO_INPUT_SIDE_PX, WindowScore, score_window
 from emotive_core.unsupervised.training import (
     AUGMENT_PROBABILITY,
     Recording,
@@ -238,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--input-scale",
         type=float,
         default=None,
-        help="scale of the network input (default: auto, the longer side at most 128 px)",
+        help=f"scale of the network input (default: auto, the longer side at most {AUTO_INPUT_SIDE_PX} px)",
     )
     p.add_argument(
         "--windows-per-step",
