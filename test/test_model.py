@@ -213,16 +213,22 @@ def test_motion_in_depth_matches_the_math_core(fusion: str) -> None:
         assert hood.min() - 1e-12 <= full[y, x] <= hood.max() + 1e-12
 
 
-def test_density_variant_uses_the_density() -> None:
+@pytest.mark.parametrize("first_block", ["remap", "exclude"])
+def test_density_variant_uses_the_density(first_block: str) -> None:
     torch.manual_seed(7)
-    cfg = tiny_cfg("emotive")
+    cfg = tiny_cfg("emotive", first_block=first_block)
     net = EmotiveNet(cfg)
     batch = random_batch(cfg, 1, 16, 16)
     batch["density"] = torch.zeros(1, 6, 2, 2)
     batch["density"][..., 0, 0] = torch.tensor([9.0, 0, 8, 0, 7, 6]).view(1, 6)  # picks blocks 1,3,5,6 + tie
     out = net(batch, iters=1)[-1]
     keys = out.key_times[0, :, 0, 0] * 6
-    torch.testing.assert_close(keys, torch.tensor([1.0, 2, 3, 5, 6]))  # tie at 0: the earlier block 2
+    if first_block == "remap":  # top 5 of all 6; tie at 0: the earlier block 2
+        torch.testing.assert_close(keys, torch.tensor([1.0, 2, 3, 5, 6]))
+    else:  # 5 of the 5 blocks 2..6: the keys are fixed, the weights follow the density
+        torch.testing.assert_close(keys, torch.tensor([2.0, 3, 4, 5, 6]))
+        w = out.weights[0, :, 0, 0]
+        assert w[1] > w[3] > w[0] == w[2]  # blocks 3 (8) > 5 (7) > 2, 4 (0)
     assert torch.all(out.key_times[0, :, 0, 0] == out.key_times[0, :, 7, 7])  # nearest inside a block
 
 

@@ -10,4 +10,4 @@ corr_radius: 4
 corr_levels: 2
 iters: 6
 temporal_offset: centres  # lookup at the motion between the block centres (eq. 4)
-first_block: remap  # key times in sub-block 1 look up volume 2 (docs/fidelity.md)
+first_block: exclude  # key sub-blocks among 2..N_a: sub-block 1 has no volume (docs/fidelity.md)

@@ -84,7 +84,7 @@ class ModelConfig:
     # Sec. 3.4 / Alg. 1 fuses the views by their mean (default); "lsq" fits M_i - 1 = s tau_i (our option)
     mid_fusion: str = "mean"
     temporal_offset: str = "centres"  # see TEMPORAL_OFFSETS
-    first_block: str = "remap"  # see FIRST_BLOCKS (paper silent; chosen by measurement, docs/fidelity.md)
+    first_block: str = "exclude"  # see FIRST_BLOCKS (paper silent; the 2,000-step table, docs/fidelity.md)
 
     def __post_init__(self) -> None:
         for name in ("encoder_dims", "temporal_encoder_dims", "corr_dims", "temporal_corr_dims", "ctrl_dims"):
