@@ -29,14 +29,15 @@ emotive_remap model.temporal_offset=centres model.first_block=remap
 emotive_exclude model.temporal_offset=centres model.first_block=exclude
 uniform model.variant=uniform
 spatial model.variant=spatial
-sigma_10 model.kymo_sigma=10.0
-sigma_1 model.kymo_sigma=1.0
-sigma_2 model.kymo_sigma=2.0
-sigma_0.5 model.kymo_sigma=0.5
+sigma_10 model.kymo_sigma=10.0 model.first_block=remap
+sigma_1 model.kymo_sigma=1.0 model.first_block=remap
+sigma_2 model.kymo_sigma=2.0 model.first_block=remap
+sigma_0.5 model.kymo_sigma=0.5 model.first_block=remap
 EOF
 )
 # the sigma ablation's 10 us row (the paper's "10" read in microseconds, 10 / 833.3 us per bin =
-# 0.012 bins, no blur) is emotive_remap: train_cpu_small's kymo_sigma is 0.012
+# 0.012 bins, no blur) is emotive_remap: train_cpu_small's kymo_sigma is 0.012; the sigma rows keep
+# first_block=remap, the default while they ran (exclude since the 2,000-step table, docs/fidelity.md)
 
 row_done() { grep -qs "(steps)" "$OUT/$1.log"; }  # its run reached STEPS
 

@@ -45,9 +45,9 @@ model:
   # the val split (scripts/mid_eps_sweep.py: 1e-4 -> 852, 3 -> 452 on a model trained without it).
   mid_eps: 3.0
   # Sec. 3.3.2 / eq. 4: volume n correlates sub-blocks 1 and n, looked up at T(c_n) - T(c_1) (block centres);
-  # key times in sub-block 1 (no volume) look up volume 2 (docs/fidelity.md)
+  # sub-block 1 (no volume) is never a key sub-block: log-mid 15 % below remap at 2,000 steps (docs/fidelity.md)
   temporal_offset: centres
-  first_block: remap
+  first_block: exclude
 
 optim:
   steps: 2000  # the OneCycle length (paper: 60,000 iterations on GPUs); match it to the budget (see top)
