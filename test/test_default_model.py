@@ -47,3 +47,24 @@ def test_embedded_model_beats_zero_flow_and_unit_mid_on_unseen_sequences(model: 
     assert all(np.isfinite(m).all() for m in mids)
     mid_ratio = np.mean(log_err) / np.mean(log_zero)
     assert mid_ratio < 0.7, f"log-mid {np.mean(log_err) * 1e4:.0f} vs M = 1 {np.mean(log_zero) * 1e4:.0f}"
+
+
+def test_the_label_free_score_agrees_with_the_labels_on_generated_windows(model: Emotive) -> None:
+    """End to end through `score_window` (model -> warp -> FWL): on generated windows, where its EPE
+    is well below zero flow's (above), the default sharpens the events (blurred FWL; zero flow gives 1,
+    a flow of the wrong sign less). So an FWL of about 1 on a real recording is the model, not the
+    scorer."""
+    from emotive_core.unsupervised.score import score_window
+
+    cfg = SceneConfig(height=96, width=128)
+    lin, traj = [], []
+    for k, cond in enumerate(("day", "night", "fog")):
+        seq = generate_sequence(cfg, cond, 2, seed=SEED + k, name=f"unseen_{cond}")
+        for i in range(len(seq)):
+            s = seq.sample(i)
+            events = np.concatenate([s.events_prev, s.events_curr])
+            fwl = score_window(model, events, s.sensor_size, s.t_start_us, s.window_us, input_scale=1.0).fwl
+            assert fwl["zero"].blurred == pytest.approx(1.0)
+            lin.append(fwl["model_linear"].blurred)
+            traj.append(fwl["model_trajectory"].blurred)
+    assert np.median(lin) > 1.2 and np.median(traj) > 1.2, (lin, traj)  # measured 1.45 and 1.48
