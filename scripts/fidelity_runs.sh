@@ -21,13 +21,13 @@ JOBS=${4:-2}
 PY=${PYTHON:-python}
 mkdir -p "$OUT"
 
-# name  --set overrides (on train_cpu_small, whose model values are the new defaults)
+# name  --set overrides (on train_cpu_small)
 ROWS=$(cat <<'EOF'
-emotive_old model.temporal_offset=key_time model.first_block=zeros
-emotive_centres model.temporal_offset=centres model.first_block=zeros
-emotive_remap model.temporal_offset=centres model.first_block=remap
-emotive_exclude model.temporal_offset=centres model.first_block=exclude
-uniform model.variant=uniform
+emotive_old model.temporal_offset=key_time model.first_block=zeros model.kymo_sigma=0.012
+emotive_centres model.temporal_offset=centres model.first_block=zeros model.kymo_sigma=0.012
+emotive_remap model.temporal_offset=centres model.first_block=remap model.kymo_sigma=0.012
+emotive_exclude model.temporal_offset=centres model.first_block=exclude model.kymo_sigma=0.012
+uniform model.variant=uniform model.kymo_sigma=0.012
 spatial model.variant=spatial
 sigma_10 model.kymo_sigma=10.0 model.first_block=remap
 sigma_1 model.kymo_sigma=1.0 model.first_block=remap
@@ -35,9 +35,9 @@ sigma_2 model.kymo_sigma=2.0 model.first_block=remap
 sigma_0.5 model.kymo_sigma=0.5 model.first_block=remap
 EOF
 )
-# the sigma ablation's 10 us row (the paper's "10" read in microseconds, 10 / 833.3 us per bin =
-# 0.012 bins, no blur) is emotive_remap: train_cpu_small's kymo_sigma is 0.012; the sigma rows keep
-# first_block=remap, the default while they ran (exclude since the 2,000-step table, docs/fidelity.md)
+# the values the 2,000-step tables were trained with (docs/fidelity.md), pinned: the main table at
+# kymo_sigma 0.012 (10 us), the sigma rows at first_block remap; the sigma ablation's 10 us row (the
+# paper's "10" read in microseconds, 10 / 833.3 us per bin = 0.012 bins, no blur) is emotive_remap
 
 row_done() { grep -qs "(steps)" "$OUT/$1.log"; }  # its run reached STEPS
 

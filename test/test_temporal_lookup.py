@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 from tiny_model import TINY
@@ -147,22 +148,19 @@ def test_the_shipped_checkpoint_keeps_the_lookup_it_was_trained_with() -> None:
     assert (net.cfg.temporal_offset, net.cfg.first_block) == ("key_time", "zeros")
 
 
-def test_default_sigma_is_the_papers_10_us_without_blur() -> None:
-    # sigma = 10 us at T_k = 120 per 100 ms: 0.012 bins, the same kymograph as no Gaussian at all
+def test_default_sigma_is_the_papers_10_in_kymograph_bins() -> None:
+    # sec. 4's sigma = 10, in bins (the 2,000-step ablation, docs/fidelity.md): one ON event at the
+    # centre of bin 60 gives the column exp(-((c - 60) / 10)^2) over the bins c, cut at 3 sigma
     from emotive_core.events import make_events
     from emotive_core.representations import event_kymograph
 
     cfg = ModelConfig()
-    assert cfg.kymo_sigma == pytest.approx(10.0 / (100_000 / cfg.kymo_bins), rel=1e-3)  # 100 ms windows
-    rng = torch.Generator().manual_seed(1)
-    n = 300
-    t = torch.randint(0, 100_000, (n,), generator=rng).numpy()
-    x = torch.randint(0, 16, (n,), generator=rng).numpy()
-    y = torch.randint(0, 8, (n,), generator=rng).numpy()
-    p = torch.randint(0, 2, (n,), generator=rng).numpy()
-    ev = make_events(x, y, t, p)
-    got = event_kymograph(ev, (8, 16), 0, 100_000, num_bins=120, sigma_bins=cfg.kymo_sigma)
-    plain = event_kymograph(ev, (8, 16), 0, 100_000, num_bins=120, sigma_bins=0.0)
-    assert torch.equal(torch.from_numpy(got.kx), torch.from_numpy(plain.kx))
-    blurred = event_kymograph(ev, (8, 16), 0, 100_000, num_bins=120, sigma_bins=1.0)
-    assert not torch.equal(torch.from_numpy(blurred.kx), torch.from_numpy(plain.kx))
+    assert cfg.kymo_sigma == 10.0
+    t_us = round(60.5 * 100_000 / cfg.kymo_bins)  # 50417 us: 0.9996 of the event in bin 60
+    ev = make_events(np.array([5]), np.array([3]), np.array([t_us]), np.array([1]))
+    got = event_kymograph(ev, (8, 16), 0, 100_000, num_bins=cfg.kymo_bins, sigma_bins=cfg.kymo_sigma)
+    c = np.arange(cfg.kymo_bins)
+    want = np.where(np.abs(c - 60) <= 30, np.exp(-(((c - 60) / 10.0) ** 2)), 0.0)
+    np.testing.assert_allclose(got.kx[:, 5], want, atol=2e-3)
+    assert np.abs(got.kx[:, :5]).max() == 0.0 and np.abs(got.kx[:, 6:]).max() == 0.0
+    np.testing.assert_allclose(got.ky[:, 3], want, atol=2e-3)

@@ -2,7 +2,7 @@
 variant: emotive
 num_bins: 7
 kymo_bins: 120
-kymo_sigma: 0.012  # bins: the paper's sigma = 10 us (docs/fidelity.md)
+kymo_sigma: 10.0  # bins: the paper's sigma = 10 (docs/fidelity.md)
 num_anchors: 6
 degree: 3
 num_ctrl: 5

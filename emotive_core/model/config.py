@@ -55,7 +55,7 @@ class ModelConfig:
     variant: str = "emotive"  # "emotive" (density-aware), "uniform" (UniForm row), "spatial" (E-RAFT-like)
     num_bins: int = 7  # B, voxel bins per window (supplementary)
     kymo_bins: int = 120  # T_k, kymograph bins per window (ablation optimum)
-    kymo_sigma: float = DEFAULT_SIGMA_BINS  # Gaussian sigma, kymograph bins: the paper's 10 us (fidelity.md)
+    kymo_sigma: float = DEFAULT_SIGMA_BINS  # Gaussian sigma, kymograph bins: the paper's 10 (fidelity.md)
     num_anchors: int = 6  # N_a, temporal sub-blocks
     degree: int = 3  # p
     num_ctrl: int = 5  # N_c

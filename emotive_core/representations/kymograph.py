@@ -27,10 +27,10 @@ from emotive_core.representations.jit import accumulate
 from emotive_core.representations.voxel import splat_linear
 
 DEFAULT_NUM_BINS = 120  # T_k per 100 ms window (paper's ablation optimum)
-# Paper section 4 gives sigma = 10 without a unit; sec. 3.1 speaks of "10 us" temporal precision. In bins
-# (T_k = 120 per 100 ms: 833 us each) that is 0.012, no blur beyond the linear split between bins; the
-# ablation over 0.5, 1, 2, 10 bins and 10 us chose it (docs/fidelity.md).
-DEFAULT_SIGMA_BINS = 0.012
+# Paper section 4 gives sigma = 10 without a unit (sec. 3.1 speaks of "10 us" precision: 0.012 bins, no
+# blur). Read in the kymograph's bins (833 us each at T_k = 120 per 100 ms: 8.3 ms of blur); the
+# ablation over 10 us and 0.5, 1, 2, 10 bins at the CPU config's 2,000 steps chose it (docs/fidelity.md).
+DEFAULT_SIGMA_BINS = 10.0
 DEFAULT_TRUNCATE = 3.0  # Gaussian cut at ~3 sigma (exp(-9) ~ 1.2e-4 of the peak)
 DEFAULT_NUM_SUBBLOCKS = 6  # N_a
 DEFAULT_DOWNSAMPLE = 8  # D_s at 1/8 resolution
