@@ -3,10 +3,13 @@
 Its card reports EPE at 0.41x zero flow and log-mid at 0.39x `M = 1` on the held-out split; here one
 fresh sequence per condition (seeds outside the training set) must stay clearly below both (measured
 0.51x and 0.45x), so a broken, stale or mis-loaded checkpoint fails (the previous default's log-mid
-was 2.4x `M = 1`).
+was 2.4x `M = 1`). The label-free score must agree on generated windows, and the default must keep
+sharpening the one shared real recording where its motion is right (evk4_rect).
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -68,3 +71,18 @@ def test_the_label_free_score_agrees_with_the_labels_on_generated_windows(model:
             lin.append(fwl["model_linear"].blurred)
             traj.append(fwl["model_trajectory"].blurred)
     assert np.median(lin) > 1.2 and np.median(traj) > 1.2, (lin, traj)  # measured 1.45 and 1.48
+
+
+def test_the_default_sharpens_the_real_recording_it_reads(model: Emotive, real_data: Path) -> None:
+    """The one shared real recording where the shipped default's motion is right (docs/unlabelled.md:
+    blurred FWL 1.636 trajectory / 1.434 linear, median of 9 windows; zero flow 1): a stale or
+    broken default, or a change in the recording path (reader, windows, input scale), fails here."""
+    from emotive_core.unsupervised.score import score_window
+    from emotive_core.unsupervised.windows import WINDOW_US, load_events, window_starts
+
+    events, size = load_events(real_data / "evk4_rect" / "rect_fast_cut_cd.dat", None)
+    t0s = window_starts(int(events["t"][0]) + WINDOW_US, int(events["t"][-1]), WINDOW_US)
+    fwl = [score_window(model, events, size, t0, baseline=False).fwl for t0 in t0s]
+    traj = np.median([f["model_trajectory"].blurred for f in fwl])
+    lin = np.median([f["model_linear"].blurred for f in fwl])
+    assert len(t0s) == 9 and traj > 1.5 and lin > 1.3, (len(t0s), traj, lin)
