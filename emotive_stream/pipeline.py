@@ -357,7 +357,8 @@ class Pipeline:
         how = (
             f"auto from the checkpoint's training size {trained[0]}x{trained[1]}"
             if auto and trained
-            else "auto, but the checkpoint records no training size: full resolution"
+            else "auto; the checkpoint was trained on crops at the sensor's pixel scale or records no "
+            "training size: full resolution"
             if auto
             else "set by the input_scale parameter"
         )

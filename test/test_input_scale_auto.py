@@ -36,7 +36,9 @@ def test_training_size_sources_in_order() -> None:
     cfg_crop = {
         "data": {"root": "/d", "augment": {"crop": [320, 480]}, "generate": {"height": 1, "width": 1}}
     }
-    assert training_input_size({"train_config": cfg_crop}) == (320, 480)
+    # crops keep the sensor's pixel scale: auto runs the model at 1, whatever train_size (the crop) says
+    assert training_input_size({"train_config": cfg_crop}) is None
+    assert training_input_size({"train_size": [320, 480], "train_config": cfg_crop}) is None
     assert training_input_size({"train_config": {"data": {"root": "/d", "augment": {}}}}) is None  # unknown
     assert training_input_size({"train_size": [10, 20], "train_config": cfg}) == (10, 20)
     assert auto_input_scale((480, 640), None) == 1.0

@@ -33,20 +33,20 @@ def model_card() -> Path | None:
 
 
 def training_input_size(extra: dict | None) -> tuple[int, int] | None:
-    """(H, W) of the model input a checkpoint was trained at, from its `extra` metadata; None if
-    it does not say. Read, in order: `extra["train_size"]` (written by `emotive-train`), the crop
-    of `extra["train_config"]["data"]["augment"]`, the size of generated training data
+    """(H, W) of the whole frames a checkpoint was trained on, from its `extra` metadata, for
+    `input_scale: auto` to match; None when it was trained on crops (`augment.crop`: crops keep the
+    sensor's pixel scale, so auto runs it at scale 1) or does not say. Read, in order: the crop
+    (None), `extra["train_size"]` (written by `emotive-train`), the size of generated training data
     (`...["data"]["generate"]` when `data.root` is unset). The shipped default.pt carries the last.
     """
     if not extra:
         return None
+    data = (extra.get("train_config") or {}).get("data") or {}
+    if (data.get("augment") or {}).get("crop"):
+        return None  # crops of frames at the sensor's own pixel scale (its train_size is the crop)
     size = extra.get("train_size")
     if size is not None:
         return int(size[0]), int(size[1])
-    data = (extra.get("train_config") or {}).get("data") or {}
-    crop = (data.get("augment") or {}).get("crop")
-    if crop:
-        return int(crop[0]), int(crop[1])
     gen = data.get("generate") or {}
     if data.get("root") is None and gen.get("height") and gen.get("width"):
         return int(gen["height"]), int(gen["width"])
