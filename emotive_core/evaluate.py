@@ -40,8 +40,8 @@ from emotive_core.data.sample import Sample
 from emotive_core.errors import EmotiveError
 from emotive_core.io_utils import atomic_write
 from emotive_core.metrics import MetricAccumulator
+from emotive_core.model.weights import AUTO_INPUT_SIDE_PX
 from emotive_core.scoring import WindowTruth, score_window
-from emotive_core.unsupervised.score import AUTO_INPUT_SIDE_PX
 
 if TYPE_CHECKING:
     from emotive_core.model.emotive import EmotiveNet

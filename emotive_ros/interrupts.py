@@ -13,58 +13,67 @@ from __future__ import annotations
 import _thread
 import signal
 import sys
+from collections.abc import Callable
 from typing import Any
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM / SIGHUP, raised like Ctrl-C; str() is the signal's name."""
+    """SIGTERM / SIGHUP, raised like Ctrl-C; `signum` is the signal, str() its name."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = int(signum)
 
 
-_state: dict[str, Any] = {"handling": False, "previous": None}
+class _Hook:
+    """What the hook needs: whether an interrupt is being handled, and the hook it replaced."""
+
+    handling = False
+    previous: Callable[[Any], object] | None = None
 
 
 def _on_signal(signum: int, _frame: object) -> None:
-    raise Terminated(signal.Signals(signum).name)
+    raise Terminated(signum)
 
 
 def _unraisable(unraisable: Any) -> None:
     """`sys.unraisablehook`: a swallowed interrupt is delivered again; then finalisers' noise dropped."""
-    if _state["handling"]:
+    if _Hook.handling:
         return
     if isinstance(unraisable.exc_value, KeyboardInterrupt):
         # from another thread: called here, the handler would run at once, inside this hook again
         sig = signal.Signals(signal_number(unraisable.exc_value))
         _thread.start_new_thread(_thread.interrupt_main, (sig,))
         return
-    (_state["previous"] or sys.__unraisablehook__)(unraisable)
+    (_Hook.previous or sys.__unraisablehook__)(unraisable)
 
 
 def install() -> None:
     """Raise Terminated on SIGTERM / SIGHUP and never lose an interrupt (main thread only)."""
-    _state["handling"] = False
+    _Hook.handling = False
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _on_signal)
     if sys.unraisablehook is not _unraisable:
-        _state["previous"] = sys.unraisablehook
+        _Hook.previous = sys.unraisablehook
     sys.unraisablehook = _unraisable
 
 
 def uninstall() -> None:
     """Give `sys.unraisablehook` back, unless an interrupt is being handled (the process is on
     its way out and its finalisers' noise stays dropped)."""
-    if not _state["handling"] and sys.unraisablehook is _unraisable:
-        sys.unraisablehook = _state["previous"] or sys.__unraisablehook__
+    if not _Hook.handling and sys.unraisablehook is _unraisable:
+        sys.unraisablehook = _Hook.previous or sys.__unraisablehook__
 
 
 def handling(err: KeyboardInterrupt) -> int:
     """Mark the interrupt `err` as being handled; its exit status, 128 + the signal number."""
-    _state["handling"] = True
+    _Hook.handling = True
     return 128 + signal_number(err)
 
 
 def signal_number(err: KeyboardInterrupt) -> int:
     """The signal that raised `err`: SIGTERM / SIGHUP for Terminated, else SIGINT."""
-    return int(signal.Signals[str(err)]) if isinstance(err, Terminated) else int(signal.SIGINT)
+    return err.signum if isinstance(err, Terminated) else int(signal.SIGINT)
 
 
 def signal_name(err: KeyboardInterrupt) -> str:

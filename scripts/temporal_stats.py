@@ -24,8 +24,8 @@ import sys
 import numpy as np
 
 from emotive_core.data.carla import CarlaEvent3D
+from emotive_core.model.weights import longer_side_input_scale
 from emotive_core.recordings.base import parse_sensor_size
-from emotive_core.unsupervised.score import auto_input_scale
 from emotive_core.unsupervised.windows import load_events
 
 N_A = 6  # sub-blocks (the paper's N_a)
@@ -87,7 +87,7 @@ def recording_row(spec: str, windows: int) -> str:
     if size_text and not size_text.replace("x", "").isdigit():  # a ':' in the path itself
         path, size_text = spec, ""
     events, size = load_events(path, parse_sensor_size(size_text) if size_text else None)
-    scale = auto_input_scale(size)
+    scale = longer_side_input_scale(size)
     t = events["t"].astype(np.int64)
     x = (events["x"] * scale).astype(np.int64) // CELL
     y = (events["y"] * scale).astype(np.int64) // CELL

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from emotive_core.data.sample import Sample
 from emotive_core.data.synthetic import SceneConfig, generate_sequence
 from emotive_core.metrics import mid_valid_mask
 from emotive_core.model.inference import Emotive, default_checkpoint
@@ -29,22 +30,31 @@ def model() -> Emotive:
     return Emotive.from_checkpoint(path)
 
 
-def test_embedded_model_beats_zero_flow_and_unit_mid_on_unseen_sequences(model: Emotive) -> None:
+@pytest.fixture(scope="module")
+def unseen() -> list[Sample]:
+    """Two windows of one fresh sequence per condition (seeds outside the training set)."""
     cfg = SceneConfig(height=96, width=128)
-    err, zero, mids, log_err, log_zero = [], [], [], [], []
+    out = []
     for k, cond in enumerate(("day", "night", "fog")):
         seq = generate_sequence(cfg, cond, 2, seed=SEED + k, name=f"unseen_{cond}")
-        for i in range(len(seq)):
-            s = seq.sample(i)
-            m = model.predict(s.events_prev, s.events_curr, s.sensor_size, s.t_start_us, s.window_us)
-            v = s.flow_valid
-            err.append(float(np.linalg.norm(m.flow - s.flow, axis=0)[v].mean()))
-            zero.append(float(np.linalg.norm(s.flow, axis=0)[v].mean()))
-            mids.append(m.motion_in_depth)
-            ok = mid_valid_mask(s.mid, s.mid_valid)
-            log_gt = np.log(s.mid[ok])
-            log_err.append(float(np.abs(np.log(np.clip(m.motion_in_depth[ok], 1e-6, None)) - log_gt).mean()))
-            log_zero.append(float(np.abs(log_gt).mean()))
+        out += [seq.sample(i) for i in range(len(seq))]
+    return out
+
+
+def test_embedded_model_beats_zero_flow_and_unit_mid_on_unseen_sequences(
+    model: Emotive, unseen: list[Sample]
+) -> None:
+    err, zero, mids, log_err, log_zero = [], [], [], [], []
+    for s in unseen:
+        m = model.predict(s.events_prev, s.events_curr, s.sensor_size, s.t_start_us, s.window_us)
+        v = s.flow_valid
+        err.append(float(np.linalg.norm(m.flow - s.flow, axis=0)[v].mean()))
+        zero.append(float(np.linalg.norm(s.flow, axis=0)[v].mean()))
+        mids.append(m.motion_in_depth)
+        ok = mid_valid_mask(s.mid, s.mid_valid)
+        log_gt = np.log(s.mid[ok])
+        log_err.append(float(np.abs(np.log(np.clip(m.motion_in_depth[ok], 1e-6, None)) - log_gt).mean()))
+        log_zero.append(float(np.abs(log_gt).mean()))
     ratio = np.mean(err) / np.mean(zero)
     assert ratio < 0.7, f"EPE {np.mean(err):.2f} px vs zero flow {np.mean(zero):.2f} px ({ratio:.2f}x)"
     assert all(np.isfinite(m).all() for m in mids)
@@ -52,24 +62,22 @@ def test_embedded_model_beats_zero_flow_and_unit_mid_on_unseen_sequences(model: 
     assert mid_ratio < 0.7, f"log-mid {np.mean(log_err) * 1e4:.0f} vs M = 1 {np.mean(log_zero) * 1e4:.0f}"
 
 
-def test_the_label_free_score_agrees_with_the_labels_on_generated_windows(model: Emotive) -> None:
+def test_the_label_free_score_agrees_with_the_labels_on_generated_windows(
+    model: Emotive, unseen: list[Sample]
+) -> None:
     """End to end through `score_window` (model -> warp -> FWL): on generated windows, where its EPE
     is well below zero flow's (above), the default sharpens the events (blurred FWL; zero flow gives 1,
     a flow of the wrong sign less). So an FWL of about 1 on a real recording is the model, not the
     scorer."""
     from emotive_core.unsupervised.score import score_window
 
-    cfg = SceneConfig(height=96, width=128)
     lin, traj = [], []
-    for k, cond in enumerate(("day", "night", "fog")):
-        seq = generate_sequence(cfg, cond, 2, seed=SEED + k, name=f"unseen_{cond}")
-        for i in range(len(seq)):
-            s = seq.sample(i)
-            events = np.concatenate([s.events_prev, s.events_curr])
-            fwl = score_window(model, events, s.sensor_size, s.t_start_us, s.window_us, input_scale=1.0).fwl
-            assert fwl["zero"].blurred == pytest.approx(1.0)
-            lin.append(fwl["model_linear"].blurred)
-            traj.append(fwl["model_trajectory"].blurred)
+    for s in unseen:
+        events = np.concatenate([s.events_prev, s.events_curr])
+        fwl = score_window(model, events, s.sensor_size, s.t_start_us, s.window_us, input_scale=1.0).fwl
+        assert fwl["zero"].blurred == pytest.approx(1.0)
+        lin.append(fwl["model_linear"].blurred)
+        traj.append(fwl["model_trajectory"].blurred)
     assert np.median(lin) > 1.2 and np.median(traj) > 1.2, (lin, traj)  # measured 1.45 and 1.48
 
 

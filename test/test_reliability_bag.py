@@ -322,7 +322,7 @@ kept = []
 class HalfBuilt:  # like llvmlite's ObjectRef: __del__ needs what __init__ never set
     def __init__(self):
         kept.append(self)
-        raise tool.interrupts.Terminated("SIGHUP")
+        raise tool.interrupts.Terminated(signal.SIGHUP)
     def __del__(self):
         self._ptr.close()
 def work(*a, **k):

@@ -66,6 +66,17 @@ def auto_input_scale(sensor_size: tuple[int, int], train_size: tuple[int, int] |
     return min(1.0, max(MIN_INPUT_SCALE, ratio))
 
 
+#: the label-free tools (`emotive-eval --unlabelled`, `emotive-adapt`) run the network on events scaled so
+#: the sensor's longer side is at most this many px (design choice: the default model was trained at
+#: 96 x 128 and CPU time grows with the pixel count). The node uses `auto_input_scale` instead.
+AUTO_INPUT_SIDE_PX = 128
+
+
+def longer_side_input_scale(size: tuple[int, int]) -> float:
+    """`min(1, AUTO_INPUT_SIDE_PX / max(H, W))` for an (H, W) sensor: the label-free tools' auto scale."""
+    return min(1.0, AUTO_INPUT_SIDE_PX / float(max(size)))
+
+
 def shipped_sha256(path: str | os.PathLike[str]) -> str | None:
     """The SHA-256 (hex) that the package ships for `path` when it is the embedded default, else None."""
     weights = Path(str(resources.files("emotive_core") / "weights"))

@@ -6,7 +6,7 @@ Each recording's last `HELD_BACK_FRACTION` (30 %) of its duration is held back: 
 scored (flow-warp loss, `score.py`) before and after, beside zero flow and the global-translation
 baseline. Training windows (100 ms, with the 100 ms before as the model's previous window) start at
 random times in the first 70 %. The loss is `loss.cmax_loss` on every refinement (RAFT's gamma
-weights), the events scaled like the network input (`score.auto_input_scale`).
+weights), the events scaled like the network input (`model.weights.longer_side_input_scale`).
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ import torch
 from emotive_core.errors import EmotiveError
 from emotive_core.io_utils import atomic_write
 from emotive_core.model.inference import Emotive, load_checkpoint, save_checkpoint
-from emotive_core.unsupervised.score import AUTO_INPUT_SIDE_PX, WindowScore, score_window
+from emotive_core.model.weights import AUTO_INPUT_SIDE_PX
+from emotive_core.unsupervised.score import WindowScore, score_window
 from emotive_core.unsupervised.training import (
     AUGMENT_PROBABILITY,
     Recording,

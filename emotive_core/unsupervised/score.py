@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from emotive_core.model.inference import Emotive, Motion3D
+from emotive_core.model.weights import longer_side_input_scale
 from emotive_core.unsupervised.baseline import global_translation, translation_flow
 from emotive_core.unsupervised.fwl import FlowWarpLoss, ReferenceImage
 from emotive_core.unsupervised.warp import (
@@ -27,16 +28,6 @@ from emotive_core.unsupervised.windows import WINDOW_US, window_events
 
 #: scored warps, in report order
 METHODS = ("model_trajectory", "model_linear", "zero", "global_translation")
-#: the network runs on events scaled so the sensor's longer side is at most this many px (design choice:
-#: the default model was trained at 96 x 128 and CPU time grows with the pixel count)
-AUTO_INPUT_SIDE_PX = 128
-
-
-def auto_input_scale(size: tuple[int, int]) -> float:
-    """`min(1, AUTO_INPUT_SIDE_PX / max(H, W))`."""
-    return min(1.0, AUTO_INPUT_SIDE_PX / float(max(size)))
-
-
 @dataclass
 class WindowScore:
     """One window's scores: `fwl[method]` for each of `METHODS` present; the baseline's velocity
@@ -94,7 +85,7 @@ def score_window(
     warped: dict[str, torch.Tensor] = {"zero": xy}
     velocity = mid_stat = None
     if model is not None:
-        scale = auto_input_scale(size) if input_scale is None else float(input_scale)
+        scale = longer_side_input_scale(size) if input_scale is None else float(input_scale)
         motion = model.predict(prev, curr, size, t_start_us=t0, window_us=window_us, input_scale=scale)
         warped.update(model_warps(motion, xy, tau))
         if len(curr):

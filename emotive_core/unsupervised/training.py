@@ -15,9 +15,9 @@ from emotive_core.errors import EmotiveError
 from emotive_core.events import slice_time
 from emotive_core.model.config import ModelConfig
 from emotive_core.model.inputs import collate, prepare_inputs
+from emotive_core.model.weights import longer_side_input_scale
 from emotive_core.representations import grid_map
 from emotive_core.unsupervised.loss import cmax_loss
-from emotive_core.unsupervised.score import auto_input_scale
 from emotive_core.unsupervised.warp import event_coordinates
 from emotive_core.unsupervised.windows import (
     HELD_BACK_FRACTION,
@@ -64,7 +64,7 @@ def open_recording(
 ) -> Recording:
     """Load `path`; training windows start in `[t_first + dt, t_split - dt]` and the held-back
     windows from `t_split` on (`hold_back`, the last `HELD_BACK_FRACTION`), else the whole recording;
-    the network input's scale is `input_scale`, else `auto_input_scale` of the sensor."""
+    the network input's scale is `input_scale`, else `longer_side_input_scale` of the sensor."""
     events, size = load_events(path, sensor_size)
     if events.size == 0:
         raise UnlabelledDataError(f"{path}: the recording has no events")
@@ -78,7 +78,7 @@ def open_recording(
             + (f"{1 - HELD_BACK_FRACTION:.0%} and hold back {HELD_BACK_FRACTION:.0%} " if hold_back else "")
             + f"in {window_us / 1e3:g} ms windows (plus the one before)"
         )
-    scale = auto_input_scale(size) if input_scale is None else float(input_scale)
+    scale = longer_side_input_scale(size) if input_scale is None else float(input_scale)
     return Recording(Path(path).stem, str(path), events, size, scale, (lo, hi), held)
 
 
