@@ -23,6 +23,7 @@ from emotive_core.data.loader import (
     collate_items,
     crop_sample,
     flip_sample,
+    pan_sample,
 )
 from emotive_core.data.synthetic import SceneConfig, generate_sequence
 from emotive_core.model.config import ModelConfig
@@ -314,6 +315,48 @@ def test_crop_cuts_labels_and_shifts_events(samples, data):
     assert c.K[0, 2] == pytest.approx(s.K[0, 2] - x0) and c.K[1, 2] == pytest.approx(s.K[1, 2] - y0)
     with pytest.raises(LoaderError, match="leaves the sensor"):
         crop_sample(s, H - ch + 1, x0, ch, cw)
+
+
+def test_pan_moves_each_event_by_its_time_and_adds_the_pan_to_the_labels(samples):
+    s = samples[0]
+    vx, vy = 5.3, -2.6
+    p = pan_sample(s, vx, vy).check()
+    t0, dt = s.t_start_us, s.window_us
+    for name in ("events_prev", "events_curr"):
+        # per-event reference loop: the pixel nearest to (x, y) + v (t - t0) / dt, on the sensor or dropped
+        ref = []
+        for e in getattr(s, name):
+            tau = (int(e["t"]) - t0) / dt
+            x, y = round(int(e["x"]) + vx * tau), round(int(e["y"]) + vy * tau)
+            if 0 <= x < W and 0 <= y < H:
+                ref.append((x, y, int(e["t"]), int(e["p"])))
+        got = [(int(e["x"]), int(e["y"]), int(e["t"]), int(e["p"])) for e in getattr(p, name)]
+        assert got == ref
+    assert len(p.events_curr) < len(s.events_curr)  # some left the sensor
+    np.testing.assert_allclose(p.flow, s.flow + np.array([vx, vy], np.float32)[:, None, None], atol=1e-5)
+    for tau, (f, v) in p.flow_at.items():
+        np.testing.assert_allclose(f, s.flow_at[tau][0] + tau * np.array([vx, vy], np.float32)[:, None, None],
+                                   atol=1e-5)
+        np.testing.assert_array_equal(v, s.flow_at[tau][1])
+    np.testing.assert_array_equal(p.flow_valid, s.flow_valid)
+    np.testing.assert_array_equal(p.mid, s.mid)
+    np.testing.assert_array_equal(p.depth, s.depth)
+    # a zero pan changes nothing
+    z = pan_sample(s, 0.0, 0.0)
+    np.testing.assert_array_equal(z.events_curr, s.events_curr)
+    np.testing.assert_array_equal(z.flow, s.flow)
+    with pytest.raises(LoaderError, match="augment.pan"):
+        AugmentConfig(pan=-1.0)
+    # the dataset draws a pan per item within +-pan on each axis
+    ds = SampleDataset(samples, ModelConfig.from_dict(TINY), AugmentConfig(pan=4.0), seed=1)
+    shifts = []
+    for epoch in range(8):
+        ds.set_epoch(epoch)
+        d = ds.sample(0).flow - s.flow
+        assert np.allclose(d, d[:, :1, :1], atol=1e-5)  # one global shift
+        shifts.append(d[:, 0, 0])
+    shifts = np.array(shifts)
+    assert (np.abs(shifts) <= 4.0 + 1e-5).all() and shifts.std(axis=0).min() > 0.5
 
 
 def test_dataset_items_are_deterministic_per_epoch_and_collate(samples):

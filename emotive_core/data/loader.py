@@ -29,6 +29,7 @@ __all__ = [
     "AugmentConfig",
     "crop_sample",
     "flip_sample",
+    "pan_sample",
     "augment_sample",
     "targets_from_sample",
     "inputs_from_sample",
@@ -57,12 +58,16 @@ class AugmentConfig:
     larger frames keep the sensor's pixel scale: speeds in px and events per pixel of the real
     size); `crop_min_events`: redraw the crop offset (up to CROP_TRIES draws, keeping the one with
     the most events) until the crop holds at least this many events of the current window (0 = any
-    crop); `hflip` / `vflip`: probability of a left-right / up-down flip."""
+    crop); `hflip` / `vflip`: probability of a left-right / up-down flip; `pan`: the largest image
+    velocity (px per window, each axis) of a random global pan added to every sample (`pan_sample`;
+    0 = none): with it, where a pixel is no longer tells how it moves, so the flow must be read from
+    the events (the first defaults learnt a scene prior and ignored a 15 px pan of real events)."""
 
     crop: tuple[int, int] | None = None
     crop_min_events: int = 0
     hflip: float = 0.0
     vflip: float = 0.0
+    pan: float = 0.0
 
     def __post_init__(self) -> None:
         if self.crop is not None:
@@ -78,12 +83,20 @@ class AugmentConfig:
             if not 0.0 <= p <= 1.0:
                 raise LoaderError(f"augment.{name} is a probability in [0, 1], got {p}")
             setattr(self, name, p)
+        self.pan = float(self.pan)
+        if not (np.isfinite(self.pan) and self.pan >= 0.0):
+            raise LoaderError(f"augment.pan must be a finite speed >= 0 px per window, got {self.pan}")
+
+    @property
+    def active(self) -> bool:
+        """Whether any augmentation is on."""
+        return self.crop is not None or self.hflip > 0 or self.vflip > 0 or self.pan > 0
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any] | None) -> AugmentConfig:
-        """From a config mapping (keys `crop`, `hflip`, `vflip`); unknown keys raise LoaderError."""
+        """From a config mapping (keys as the fields); unknown keys raise LoaderError."""
         data = dict(data or {})
-        known = {"crop", "crop_min_events", "hflip", "vflip"}
+        known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
             raise LoaderError(f"unknown augment keys {unknown}; known: {sorted(known)}")
@@ -210,8 +223,56 @@ def flip_sample(sample: Sample, horizontal: bool) -> Sample:
     )
 
 
+def pan_sample(sample: Sample, vx: float, vy: float) -> Sample:
+    """Add a global image pan of `(vx, vy)` px per window to a sample: an event at time t moves by
+    `v * tau`, `tau = (t - t0) / dt` (negative in the previous window), rounded to the nearest pixel
+    (rectified sub-pixel coordinates move exactly); events pushed off the sensor are dropped. Labels
+    follow exactly: flow `+ v`, flow at tau `+ v * tau`; pixels at t0 do not move, so the label maps'
+    positions, validity, M and depth are unchanged (an image translation does not change depth; a
+    small camera rotation makes one)."""
+    H, W = (int(v) for v in sample.sensor_size)
+    t0, dt = int(sample.t_start_us), int(sample.window_us)
+    if dt <= 0:
+        raise LoaderError(f"pan_sample: window_us={dt}; expected > 0 us")
+    vel = np.array([vx, vy], dtype=np.float64)
+
+    def move(ev: np.ndarray, xy: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+        tau = (ev["t"].astype(np.float64) - t0) / dt
+        pos = (
+            np.stack([ev["x"], ev["y"]], axis=1).astype(np.float64) if xy is None else xy.astype(np.float64)
+        ) + tau[:, None] * vel
+        px = np.rint(pos)
+        keep = (px[:, 0] >= 0) & (px[:, 0] < W) & (px[:, 1] >= 0) & (px[:, 1] < H)
+        out = ev[keep].copy()
+        out["x"] = px[keep, 0].astype(out["x"].dtype)
+        out["y"] = px[keep, 1].astype(out["y"].dtype)
+        return out, None if xy is None else np.ascontiguousarray(pos[keep], dtype=xy.dtype)
+
+    def add(f: np.ndarray, tau: float) -> np.ndarray:
+        out = np.array(f, dtype=np.float32, copy=True)
+        out[0] += np.float32(vx * tau)
+        out[1] += np.float32(vy * tau)
+        return out
+
+    ev_p, xy_p = move(sample.events_prev, sample.xy_prev)
+    ev_c, xy_c = move(sample.events_curr, sample.xy_curr)
+    return dataclasses.replace(
+        sample,
+        events_prev=ev_p,
+        events_curr=ev_c,
+        xy_prev=xy_p,
+        xy_curr=xy_c,
+        flow=add(sample.flow, 1.0),
+        flow_at={tau: (add(f, float(tau)), v) for tau, (f, v) in sample.flow_at.items()},
+    )
+
+
 def augment_sample(sample: Sample, aug: AugmentConfig, rng: np.random.Generator) -> Sample:
-    """Random crop (uniform offset) then random flips, drawn from `rng`."""
+    """Random global pan (on the whole frame, so that a crop sees events come in from outside it),
+    then a random crop (uniform offset), then random flips, drawn from `rng`."""
+    if aug.pan > 0:
+        vx, vy = rng.uniform(-aug.pan, aug.pan, size=2)
+        sample = pan_sample(sample, float(vx), float(vy))
     if aug.crop is not None:
         H, W = (int(v) for v in sample.sensor_size)
         ch, cw = aug.crop
@@ -341,7 +402,7 @@ class SampleDataset(Dataset):
     def sample(self, index: int) -> Sample:
         """The (augmented) `Sample` behind item `index`."""
         s = self.samples[index]
-        if self.augment.crop is not None or self.augment.hflip > 0 or self.augment.vflip > 0:
+        if self.augment.active:
             rng = np.random.default_rng([self.seed, self.epoch, int(index)])
             s = augment_sample(s, self.augment, rng)
         return s
