@@ -12,7 +12,10 @@
 # 0.15 to 0.45 s at 640 x 480, 1000 frames per second of sequence); budget hours for the
 # 1280 x 720 quarter, or generate it on a bigger machine. Training costs the same per step as
 # train_cpu_small (same crop size); validation runs on full frames (val_samples kept small).
-# Not yet run to completion: this file and the command are the recipe for issue 13 part 2.
+# Run to 2,000 steps on 60 x 10 samples at 180 x 240 (2026-12-23): it does not read real motion, and
+# `--set data.augment.pan=16 --set data.augment.vflip=0.5` (label-exact random pans: no scene prior
+# to learn) makes its flow follow pans along x but not yet y at 2,000-3,500 steps; check a model with
+# scripts/pan_gain.py before any real-recording table (docs/unlabelled.md, "A scene prior, not matching").
 # Smoke run only (2026-12-15, 2-core machine at load ~9, 1 thread): 6 x 4 samples generated at 240 x 180
 # (--family mix --noise sensor --sensor-size fixed --height 180 --width 240 --hfov-deg 70, 121 s),
 # --steps 200: 341 s (1.7 s / step); mean loss over steps 1-40 / 121-160 / 161-200: 106 / 71 / 83,
