@@ -229,7 +229,8 @@ def pan_sample(sample: Sample, vx: float, vy: float) -> Sample:
     (rectified sub-pixel coordinates move exactly); events pushed off the sensor are dropped. Labels
     follow exactly: flow `+ v`, flow at tau `+ v * tau`; pixels at t0 do not move, so the label maps'
     positions, validity, M and depth are unchanged (an image translation does not change depth; a
-    small camera rotation makes one)."""
+    small camera rotation makes one). The M that Algorithm 1 reads from the panned curve does
+    change (docs/design-choices.md, "Training")."""
     H, W = (int(v) for v in sample.sensor_size)
     t0, dt = int(sample.t_start_us), int(sample.window_us)
     if dt <= 0:
