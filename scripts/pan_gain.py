@@ -22,7 +22,7 @@ import sys
 import numpy as np
 import torch
 
-from emotive_core.data.loader import pan_sample
+from emotive_core.data.loader import pan_events, pan_sample
 from emotive_core.data.sample import Sample
 from emotive_core.data.synthetic import SceneConfig, generate_sequence
 from emotive_core.model.inference import Emotive
@@ -60,17 +60,6 @@ def generated_gains(model: Emotive, pan: float, sequences: int = 3) -> np.ndarra
     return np.asarray(gains).reshape(-1, 2, 2)
 
 
-def _panned(events: np.ndarray, t0: int, v: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Events moved by `v * (t - t0) / WINDOW_US` (nearest pixel; off-sensor ones dropped)."""
-    tau = (events["t"].astype(np.float64) - t0) / WINDOW_US
-    x = np.rint(events["x"] + v[0] * tau)
-    y = np.rint(events["y"] + v[1] * tau)
-    keep = (x >= 0) & (x < size[1]) & (y >= 0) & (y < size[0])
-    out = events[keep].copy()
-    out["x"], out["y"] = x[keep], y[keep]
-    return out
-
-
 def recording_row(model: Emotive, spec: str, pan: float, axis: int) -> str:
     """Median flow change at the event pixels and the global translation's, for a pan along +x
     (axis 0) or +y (axis 1)."""
@@ -78,13 +67,13 @@ def recording_row(model: Emotive, spec: str, pan: float, axis: int) -> str:
     events, size = load_events(path, parse_sensor_size(size_text) if size_text else None)
     scale = longer_side_input_scale(size)
     t = events["t"]
-    v = np.zeros(2)
-    v[axis] = pan
+    v = (pan, 0.0) if axis == 0 else (0.0, pan)
     model_d, base_d = [], []
     for t0 in window_starts(int(t[0]) + WINDOW_US, int(t[-1]), WINDOW_US)[:WINDOWS_PER_RECORDING]:
         prev, curr = window_events(events, t0, WINDOW_US)
         row = []
-        for p, c in ((prev, curr), (_panned(prev, t0, v, size), _panned(curr, t0, v, size))):
+        panned = [pan_events(e, t0, WINDOW_US, v, size)[0] for e in (prev, curr)]
+        for p, c in ((prev, curr), panned):
             m = model.predict(p, c, size, t_start_us=t0, window_us=WINDOW_US, input_scale=scale)
             f = np.asarray(m.flow)[:, c["y"], c["x"]]
             xy, tau = event_coordinates(c, t0, WINDOW_US)

@@ -29,6 +29,7 @@ __all__ = [
     "AugmentConfig",
     "crop_sample",
     "flip_sample",
+    "pan_events",
     "pan_sample",
     "augment_sample",
     "targets_from_sample",
@@ -223,31 +224,39 @@ def flip_sample(sample: Sample, horizontal: bool) -> Sample:
     )
 
 
-def pan_sample(sample: Sample, vx: float, vy: float) -> Sample:
-    """Add a global image pan of `(vx, vy)` px per window to a sample: an event at time t moves by
-    `v * tau`, `tau = (t - t0) / dt` (negative in the previous window), rounded to the nearest pixel
-    (rectified sub-pixel coordinates move exactly); events pushed off the sensor are dropped. Labels
-    follow exactly: flow `+ v`, flow at tau `+ v * tau`; pixels at t0 do not move, so the label maps'
-    positions, validity, M and depth are unchanged (an image translation does not change depth; a
-    small camera rotation makes one). The M that Algorithm 1 reads from the panned curve does
-    change (docs/design-choices.md, "Training")."""
-    H, W = (int(v) for v in sample.sensor_size)
-    t0, dt = int(sample.t_start_us), int(sample.window_us)
-    if dt <= 0:
-        raise LoaderError(f"pan_sample: window_us={dt}; expected > 0 us")
-    vel = np.array([vx, vy], dtype=np.float64)
+def pan_events(
+    events: np.ndarray,
+    t0_us: int,
+    window_us: int,
+    velocity: tuple[float, float],
+    sensor_size: tuple[int, int],
+    xy: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Events moved by a global pan `velocity` (vx, vy) px per window: each by `v * tau`,
+    `tau = (t - t0) / window_us` (negative before t0), to the nearest pixel; rectified sub-pixel
+    coordinates `xy [N, 2]` move exactly (the integer fields follow them). Events pushed off the
+    `(H, W)` sensor are dropped. Returns the events and their moved `xy` (None without one)."""
+    if int(window_us) <= 0:
+        raise LoaderError(f"pan: window_us={window_us}; expected > 0 us")
+    H, W = (int(v) for v in sensor_size)
+    tau = (events["t"].astype(np.float64) - int(t0_us)) / int(window_us)
+    start = np.stack([events["x"], events["y"]], axis=1) if xy is None else xy
+    pos = start.astype(np.float64) + tau[:, None] * np.asarray(velocity, dtype=np.float64)
+    px = np.rint(pos)
+    keep = (px[:, 0] >= 0) & (px[:, 0] < W) & (px[:, 1] >= 0) & (px[:, 1] < H)
+    out = events[keep].copy()
+    out["x"] = px[keep, 0].astype(out["x"].dtype)
+    out["y"] = px[keep, 1].astype(out["y"].dtype)
+    return out, None if xy is None else np.ascontiguousarray(pos[keep], dtype=xy.dtype)
 
-    def move(ev: np.ndarray, xy: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
-        tau = (ev["t"].astype(np.float64) - t0) / dt
-        pos = (
-            np.stack([ev["x"], ev["y"]], axis=1).astype(np.float64) if xy is None else xy.astype(np.float64)
-        ) + tau[:, None] * vel
-        px = np.rint(pos)
-        keep = (px[:, 0] >= 0) & (px[:, 0] < W) & (px[:, 1] >= 0) & (px[:, 1] < H)
-        out = ev[keep].copy()
-        out["x"] = px[keep, 0].astype(out["x"].dtype)
-        out["y"] = px[keep, 1].astype(out["y"].dtype)
-        return out, None if xy is None else np.ascontiguousarray(pos[keep], dtype=xy.dtype)
+
+def pan_sample(sample: Sample, vx: float, vy: float) -> Sample:
+    """Add a global image pan of `(vx, vy)` px per window to a sample (`pan_events` on both windows).
+    Labels follow exactly: flow `+ v`, flow at tau `+ v * tau`; pixels at t0 do not move, so the label
+    maps' positions, validity, M and depth are unchanged (an image translation does not change depth;
+    a small camera rotation makes one). The M that Algorithm 1 reads from the panned curve does
+    change (docs/design-choices.md, "Training")."""
+    t0, dt, size = int(sample.t_start_us), int(sample.window_us), sample.sensor_size
 
     def add(f: np.ndarray, tau: float) -> np.ndarray:
         out = np.array(f, dtype=np.float32, copy=True)
@@ -255,8 +264,8 @@ def pan_sample(sample: Sample, vx: float, vy: float) -> Sample:
         out[1] += np.float32(vy * tau)
         return out
 
-    ev_p, xy_p = move(sample.events_prev, sample.xy_prev)
-    ev_c, xy_c = move(sample.events_curr, sample.xy_curr)
+    ev_p, xy_p = pan_events(sample.events_prev, t0, dt, (vx, vy), size, sample.xy_prev)
+    ev_c, xy_c = pan_events(sample.events_curr, t0, dt, (vx, vy), size, sample.xy_curr)
     return dataclasses.replace(
         sample,
         events_prev=ev_p,
