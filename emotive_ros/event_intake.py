@@ -4,11 +4,13 @@ rclpy's executor cost ~0.3 ms per 1 ms packet alone, ~0.6 ms beside the node's t
 services (51 of the node's 92 ms of CPU per window, bench/node.py); a take loop ~0.08 ms. So no
 executor serves the event subscription (`TakenByTheDecodeThread`): the decode thread takes its
 messages every `INTAKE_PERIOD_S` (and at once after decoding) into a bounded inbox and hands
-each to `handle(msg, received)` (decode + window; numba decodes without the GIL, so the executor
-keeps serving timers and parameters meanwhile). The packets wait in the subscription's DDS queue
-meanwhile; when the inbox is full the oldest packet goes (counted). EventPackets are taken
-serialised and read by `msg_adapters.event_packet_cdr` (on the decode thread, as part of the
-packet's decoding: a malformed one is a bad packet): 7.6-9.8 us per take instead of 23-39 us.
+all that wait, at most `MAX_RUN`, to `handle(msgs, received)` at once (decode + window in one
+pass where it can: the per-packet Python work is paid once per run; numba decodes without the
+GIL, so the executor keeps serving timers and parameters meanwhile). The packets wait in the
+subscription's DDS queue meanwhile; when the inbox is full the oldest packet goes (counted).
+EventPackets are taken serialised and read by `msg_adapters.event_packet_cdr` (on the decode
+thread, as part of the packet's decoding: a malformed one is a bad packet): 7.6-9.8 us per take
+instead of 23-39 us.
 """
 
 from __future__ import annotations
@@ -26,10 +28,13 @@ from rclpy.subscription import Subscription
 from emotive_stream.live import IntakeCounters
 from msg_adapters.event_packet_cdr import event_packet_from_cdr
 
-__all__ = ["INTAKE_PERIOD_S", "RAW_READERS", "EventIntake", "TakenByTheDecodeThread", "raw_reader"]
+__all__ = ["INTAKE_PERIOD_S", "MAX_RUN", "RAW_READERS", "EventIntake", "TakenByTheDecodeThread", "raw_reader"]
 
 #: The decode thread takes event packets from the subscription every this many seconds.
 INTAKE_PERIOD_S = 0.002
+
+#: At most this many waiting packets are handed on together (one decode + window pass).
+MAX_RUN = 64
 
 #: Message types taken serialised, and their readers (bytes -> an object with the message's fields).
 RAW_READERS: dict[str, Callable[[bytes], Any]] = {"event_camera_msgs/msg/EventPacket": event_packet_from_cdr}
@@ -58,15 +63,15 @@ class TakenByTheDecodeThread(CallbackGroup):
 class EventIntake:
     """Inbox + decode thread for one event subscription (`sub`, set and cleared under `sub_lock`).
 
-    `handle(msg, received)` runs on the decode thread for each packet (`received`: its arrival,
-    monotonic s); an exception it raises, or a message that cannot be taken, goes to `on_error`
-    and the thread takes the next packet.
+    `handle(msgs, received)` runs on the decode thread for the packets waiting, oldest first
+    (`received`: the first one's arrival, monotonic s); an exception it raises, or a message
+    that cannot be taken or read, goes to `on_error` and the thread goes on with the next.
     """
 
     def __init__(
         self,
         depth: int,
-        handle: Callable[[Any, float], None],
+        handle: Callable[[list[Any], float], None],
         on_error: Callable[[Exception], None],
         counters: IntakeCounters,
         name: str = "emotive_decode",
@@ -145,10 +150,17 @@ class EventIntake:
                     return
                 if not self.inbox:
                     continue
-                msg, reader, received = self.inbox.popleft()
+                run = [self.inbox.popleft() for _ in range(min(len(self.inbox), MAX_RUN))]
                 self.decoding = True
             try:
-                self._handle(msg if reader is None else reader(msg), received)
+                msgs = []
+                for msg, reader, _ in run:
+                    try:
+                        msgs.append(msg if reader is None else reader(msg))
+                    except Exception as err:  # a packet that cannot be read is one bad packet
+                        self._on_error(err)
+                if msgs:
+                    self._handle(msgs, run[0][2])
             except Exception as err:  # never let one message end the decode thread
                 self._on_error(err)
             finally:

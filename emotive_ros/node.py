@@ -114,7 +114,7 @@ class EmotiveNode(Node):
         self.counters = self.worker.counters
         self._on_events = self.stream.on_events  # tests feed packets here, as the decode thread does
         self.intake = EventIntake(
-            EVENT_QOS.depth, self.stream.on_events, self.stream.bad_packet, self.stream.counters
+            EVENT_QOS.depth, self.stream.on_packets, self.stream.bad_packet, self.stream.counters
         )
         if self.pipeline.sensor_size is not None:  # set by the parameters: warm the model up now
             self.stream.warm_up(self.pipeline.sensor_size)

@@ -19,6 +19,7 @@ from typing import Any
 
 from emotive_core.errors import EmotiveError
 from emotive_stream.pipeline import Job, Pipeline, WindowOutput
+from emotive_stream.windows import Reset
 from emotive_stream.worker import Worker, WorkerCounters
 
 __all__ = ["IntakeCounters", "LiveStream", "PUBLISH_QUEUE_SIZE", "SENSOR_CHANGE_WARN_S"]
@@ -95,20 +96,48 @@ class LiveStream:
 
     def on_events(self, msg: Any, received: float | None = None) -> None:
         """Decode and window one event message; `received`: its arrival, monotonic s (default now)."""
-        received = time.monotonic() if received is None else received
-        if not self.active:
-            self.poll_subscribers()  # a subscriber may have just arrived
+        self.on_packets([msg], time.monotonic() if received is None else received)
+
+    def on_packets(self, msgs: list[Any], received: float) -> None:
+        """Decode and window consecutive event messages (`received`: the first one's arrival,
+        monotonic s): in one pass where `Pipeline.feed_run` can, else each on its own, so that a
+        bad message costs only itself."""
+        while not self.active and msgs:
+            try:
+                self.poll_subscribers()  # a subscriber may have just arrived
+            except Exception as err:  # the check failed: that costs the first message only
+                self.bad_packet(err)
+                msgs = msgs[1:]
+                continue
             if not self.active:
-                self.counters.packets_not_decoded += 1
+                self.counters.packets_not_decoded += len(msgs)
                 return
+        if not msgs:
+            return
         try:
             with self.lock:
-                jobs = self.pipeline.feed(msg)
-                resets = self.pipeline.new_resets()
-                size = self.pipeline.sensor_size
-        except Exception as err:  # any failure of one message drops that message, never the node
-            self.bad_packet(err)
+                jobs = self.pipeline.feed_run(msgs) if len(msgs) > 1 else None
+                fed = None if jobs is None else (jobs, self.pipeline.new_resets(), self.pipeline.sensor_size)
+        except Exception as err:  # decoded in one pass, then failed: every message of it is lost
+            self.bad_packet(err, len(msgs))
             return
+        if fed is not None:
+            self._fed(*fed, received)
+            return
+        for msg in msgs:
+            try:
+                with self.lock:
+                    fed = (self.pipeline.feed(msg), self.pipeline.new_resets(), self.pipeline.sensor_size)
+            except Exception as err:  # any failure of one message drops that message, never the node
+                self.bad_packet(err)
+                continue
+            self._fed(*fed, received)
+
+    def _fed(
+        self, jobs: list[Job], resets: list[Reset], size: tuple[int, int] | None, received: float
+    ) -> None:
+        """After a feed: warm up for a new sensor size, say the time `resets` and hand the `jobs`
+        to the predict stage."""
         if size is not None and size != self.warmed:
             self.warm_up(size)  # the first window of this size then does not pay the model's first costs
         for r in resets:
@@ -119,12 +148,13 @@ class LiveStream:
             )
         self.worker.submit(jobs, received)
 
-    def bad_packet(self, err: Exception) -> None:
-        """Count a dropped event message and remember why (diagnostics `bad_packets`, `last_error`)."""
+    def bad_packet(self, err: Exception, count: int = 1) -> None:
+        """Count `count` dropped event messages and remember why (diagnostics `bad_packets`,
+        `last_error`)."""
         from msg_adapters.events import SensorSizeError
 
         c = self.counters
-        c.bad_packets += 1
+        c.bad_packets += count
         c.last_error = f"{type(err).__name__}: {err}"
         if isinstance(err, SensorSizeError) and "changed" in str(err):
             now = time.monotonic()

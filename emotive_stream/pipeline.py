@@ -18,7 +18,7 @@ from __future__ import annotations
 import functools
 import math
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
@@ -454,6 +454,35 @@ class Pipeline:
             self.frame_id = frame
         return self.feed_events(events)
 
+    def feed_run(self, msgs: Sequence[Any]) -> list[Job] | None:
+        """Decode consecutive event messages in one pass (`PacketDecoder.decode_run`, written
+        straight into the windower's free space where every decoded event is inside the sensor
+        size) and window them in one push; the jobs `feed` of each in turn gives for in-order
+        events. None, with nothing fed, where one pass might not equal that (then `feed` each)."""
+        frames = {getattr(getattr(m, "header", None), "frame_id", "") for m in msgs}
+        decode_run = getattr(self.decoder, "decode_run", None)
+        if len(frames) != 1 or decode_run is None:
+            return None
+        reserved: list[np.ndarray] = []
+
+        def space(n_words: int) -> np.ndarray | None:
+            view = self.windower.reserve(n_words + 1)
+            if view is not None:
+                reserved.append(view)
+            return view
+
+        declared, bound = getattr(self.decoder, "sensor_size", None), self.config.sensor_size
+        inside = declared is not None and (bound is None or all(d <= b for d, b in zip(declared, bound)))
+        events = decode_run(msgs, space if inside else None)
+        if events is None:
+            return None
+        frame = frames.pop()
+        if frame:
+            self.frame_id = frame
+        if reserved and events.size and events.ctypes.data == reserved[0].ctypes.data:
+            return self._jobs(lambda: self.windower.push_reserved(len(events)))
+        return self.feed_events(events)
+
     def _bounded(self, events: np.ndarray) -> np.ndarray:
         """Events inside the configured sensor size; without one, the declared size must be at
         most MAX_SENSOR_SIZE (memory grows with H x W), else SensorSizeLimitError."""
@@ -478,8 +507,12 @@ class Pipeline:
     def feed_events(self, events: np.ndarray) -> list[Job]:
         """Window already-decoded events (`EVENT_DTYPE`); time mapping from the decoder."""
         events = self._bounded(events)
+        return self._jobs(lambda: self.windower.push(events))
+
+    def _jobs(self, push: Callable[[], list[Window]]) -> list[Job]:
+        """The jobs of the windows that `push` (of the windower) completes."""
         resets = self.windower.stats.resets
-        windows = self.windower.push(events)
+        windows = push()
         self.stats.resets_seen += self.windower.stats.resets - resets
         if not windows:
             return []

@@ -12,7 +12,9 @@ Buffer: one append-only array per segment (`_Buffer`). Each event is copied once
 are views into it; a full segment moves its kept tail into a new one (3x the kept events), so the
 copy per event stays about 1.3 (the old re-concatenation per window copied each event about twice,
 ~17 ms per window at 5 M ev/s, bench/node_cost.py). A segment is never written below its end, so
-the views of emitted windows stay valid while the windower goes on.
+the views of emitted windows stay valid while the windower goes on. A decoder may also write a
+chunk straight into the free space behind the buffered events (`reserve`, then `push_reserved`):
+the usual chunk (no time jump, no late event) is then buffered without that copy.
 
 Each packet is first scanned once (`window_scan.scan_packet`: numba, or the numpy fallback) for
 the first time jump, whether it is in order, its latest time and its late events; the windower
@@ -120,14 +122,26 @@ class _Buffer:
         of GROWTH x the kept events (at most `limit`, at least what must fit)."""
         n = len(events)
         size = EVENT_DTYPE.itemsize
+        self.free(n, limit)
+        # byte copies: numpy's field-by-field copy of a structured array is ~30x slower than memcpy
+        self.raw[self.end * size : (self.end + n) * size] = _bytes(events)
+        self.commit(n, in_order)
+
+    def free(self, n: int, limit: int) -> np.ndarray:
+        """The free space behind the buffered events (a writable view of at least `n` events),
+        moving the kept ones to a new segment (as `append`) where fewer than `n` are free."""
         if self.end + n > len(self.data):
+            size = EVENT_DTYPE.itemsize
             kept = self.raw[self.start * size : self.end * size]
             need = len(self) + n
             fresh = np.empty(max(min(self.GROWTH * need, limit), need, self.MIN_CAPACITY), EVENT_DTYPE)
             _bytes(fresh)[: kept.size] = kept
             self._use(fresh, len(self))
-        # byte copies: numpy's field-by-field copy of a structured array is ~30x slower than memcpy
-        self.raw[self.end * size : (self.end + n) * size] = _bytes(events)
+        return self.data[self.end :]
+
+    def commit(self, n: int, in_order: bool) -> None:
+        """Buffer the `n` events written at the start of the free space (`in_order`: sorted, and
+        not before the buffered ones)."""
         self.end += n
         self.in_order = self.in_order and in_order
 
@@ -241,10 +255,7 @@ class EventWindower:
             if self._grid is None:
                 self._grid = _Grid(origin_us=int(t[0]), next_index=self.first_index, last_t_us=int(t[0]))
             grid = self._grid
-            keep_from = self.window_bounds(grid.next_index)[0] - self.window_us
-            scan = scan_packet(
-                t, grid.last_t_us, self.backward_tolerance_us, self.max_gap_us, keep_from, self._scan_kernel
-            )
+            scan, keep_from = self._scan(t, grid)
             if scan.cut > 0:
                 self._append(events[: scan.cut], scan, keep_from)
                 out.extend(self._emit_ready())
@@ -253,6 +264,31 @@ class EventWindower:
             self._reset(scan.jump, grid.last_t_us, int(t[scan.cut]))
             events = events[scan.cut :]
         return out
+
+    def reserve(self, n: int) -> np.ndarray | None:
+        """Free buffer space for the next chunk: a writable EVENT_DTYPE view of at least `n` events
+        that a decoder may write the chunk into, then `push_reserved`; None before the first event
+        of an epoch (no buffer yet: `push` then). Valid until the next call that changes the
+        windower."""
+        grid = self._grid
+        return None if grid is None else grid.buffer.free(n, 2 * self.max_buffer_events)
+
+    def push_reserved(self, n: int) -> list[Window]:
+        """`push` of the `n` events written at the start of the last `reserve` view: they are
+        buffered where they lie when the chunk has no time jump and no late event (the usual
+        chunk: no copy), else copied out and pushed."""
+        grid = self._grid
+        if n == 0:
+            return []
+        assert grid is not None, "push_reserved without a reserve"
+        buf = grid.buffer
+        events = buf.data[buf.end : buf.end + n]
+        scan, keep_from = self._scan(events["t"], grid)
+        if scan.jump is not None or scan.late:
+            return self.push(events.copy())
+        self.stats.events_in += n
+        self._append(events, scan, keep_from, written=True)
+        return self._emit_ready()
 
     def flush(self) -> list[Window]:
         """End of stream: return the open window (marked `partial`) if it holds events, then reset.
@@ -285,9 +321,16 @@ class EventWindower:
         self._grid = None
         self.stats.buffered_events = 0
 
-    def _append(self, events: np.ndarray, scan: Scan, keep_from: int) -> None:
+    def _scan(self, t: np.ndarray, grid: _Grid) -> tuple[Scan, int]:
+        """The scan of a chunk's times `t` against `grid`, and the oldest time kept (us)."""
+        keep_from = self.window_bounds(grid.next_index)[0] - self.window_us
+        tol, gap = self.backward_tolerance_us, self.max_gap_us
+        return scan_packet(t, grid.last_t_us, tol, gap, keep_from, self._scan_kernel), keep_from
+
+    def _append(self, events: np.ndarray, scan: Scan, keep_from: int, *, written: bool = False) -> None:
         """Buffer `events` (the packet before its cut, `scan` of it); those before `keep_from` (us)
-        are late: counted and dropped."""
+        are late: counted and dropped. `written`: they already lie in the buffer's free space
+        (`push_reserved`, no late ones)."""
         grid = self._grid
         assert grid is not None
         if scan.late:
@@ -296,7 +339,10 @@ class EventWindower:
                 return
             events = events[events["t"] >= keep_from]
         buf = grid.buffer
-        buf.append(events, scan.in_order, limit=2 * self.max_buffer_events)
+        if written:
+            buf.commit(len(events), scan.in_order)
+        else:
+            buf.append(events, scan.in_order, limit=2 * self.max_buffer_events)
         excess = len(buf) - self.max_buffer_events
         if excess > 0:  # the cap: drop the oldest by time
             self.stats.overflow_dropped += excess

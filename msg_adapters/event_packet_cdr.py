@@ -13,7 +13,7 @@ of that header; strings are a uint32 length that counts a terminating NUL, then 
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -28,24 +28,21 @@ class EventPacketCdrError(EventMessageError):
     """Serialised bytes that are not a whole EventPacket (truncated, unknown encapsulation, bad string)."""
 
 
-@dataclass(frozen=True)
-class Stamp:
+class Stamp(NamedTuple):
     """builtin_interfaces/Time."""
 
     sec: int
     nanosec: int
 
 
-@dataclass(frozen=True)
-class Header:
+class Header(NamedTuple):
     """std_msgs/Header."""
 
     stamp: Stamp
     frame_id: str
 
 
-@dataclass(frozen=True)
-class EventPacketView:
+class EventPacketView(NamedTuple):
     """One EventPacket's fields; `events` is a read-only uint8 view [N] into the serialised bytes."""
 
     header: Header
@@ -58,59 +55,77 @@ class EventPacketView:
     events: np.ndarray
 
 
-class _Reader:
-    """Aligned CDR primitives from `buf` after the encapsulation header; every read bounds-checked."""
+#: Per byte order: (stamp sec, nanosec, frame_id length), a uint32, (height, width), (seq, time_base).
+_STRUCTS = {
+    order: (struct.Struct(order + "iII"), struct.Struct(order + "I"), struct.Struct(order + "II"),
+            struct.Struct(order + "QQ"))
+    for order in _ENCAPSULATION.values()
+}
 
-    def __init__(self, buf: bytes) -> None:
-        self.buf, self.pos = buf, 4
-        head = bytes(buf[:2])
-        if len(buf) < 4 or head not in _ENCAPSULATION:
-            raise EventPacketCdrError(
-                f"EventPacket CDR: encapsulation {head.hex() or 'missing'} is not CDR_LE (0001) or "
-                "CDR_BE (0000)"
-            )
-        self.order = _ENCAPSULATION[head]
 
-    def take(self, size: int, align: int, what: str) -> int:
-        """Offset of the next `size` bytes aligned to `align` (relative to the encapsulation end)."""
-        start = 4 + -(-(self.pos - 4) // align) * align
-        if start + size > len(self.buf):
-            raise EventPacketCdrError(
-                f"EventPacket CDR: truncated in {what} ({len(self.buf)} bytes, {start + size} needed)"
-            )
-        self.pos = start + size
-        return start
+def _truncated(buf: bytes, need: int, what: str) -> EventPacketCdrError:
+    return EventPacketCdrError(f"EventPacket CDR: truncated in {what} ({len(buf)} bytes, {need} needed)")
 
-    def unpack(self, fmt: str, size: int, what: str) -> tuple[int, ...]:
-        return struct.unpack_from(self.order + fmt, self.buf, self.take(size, size // len(fmt), what))
 
-    def string(self, what: str) -> str:
-        (n,) = self.unpack("I", 4, what)
-        at = self.take(n, 1, what)
-        if n == 0:
-            return ""
-        if self.buf[at + n - 1] != 0:
-            raise EventPacketCdrError(f"EventPacket CDR: {what} is not NUL-terminated")
-        try:
-            return bytes(self.buf[at : at + n - 1]).decode()
-        except UnicodeDecodeError as err:
-            raise EventPacketCdrError(f"EventPacket CDR: {what} is not UTF-8 ({err})") from None
+def _string(buf: bytes, at: int, n: int, what: str) -> str:
+    """The CDR string of `n` bytes (NUL included) at `at`, bounds already checked."""
+    if n == 0:
+        return ""
+    if buf[at + n - 1] != 0:
+        raise EventPacketCdrError(f"EventPacket CDR: {what} is not NUL-terminated")
+    try:
+        return bytes(buf[at : at + n - 1]).decode()
+    except UnicodeDecodeError as err:
+        raise EventPacketCdrError(f"EventPacket CDR: {what} is not UTF-8 ({err})") from None
+
+
+def _align(pos: int, size: int) -> int:
+    """`pos` rounded up to a multiple of `size` from the end of the encapsulation header."""
+    return 4 + -(-(pos - 4) // size) * size
 
 
 def event_packet_from_cdr(buf: bytes) -> EventPacketView:
     """An EventPacket's fields from its serialised bytes (see the module docstring); raises
     EventPacketCdrError (an EventMessageError) naming the field where the bytes end or go wrong."""
-    r = _Reader(buf)
-    sec, nanosec = r.unpack("iI", 8, "header.stamp")
-    frame_id = r.string("header.frame_id")
-    height, width = r.unpack("II", 8, "height / width")
-    seq, time_base = r.unpack("QQ", 16, "seq / time_base")
-    encoding = r.string("encoding")
-    (is_bigendian,) = r.unpack("B", 1, "is_bigendian")
-    (n,) = r.unpack("I", 4, "events length")
-    at = r.take(n, 1, "events")
-    events = np.frombuffer(buf, np.uint8, n, at)
+    size = len(buf)
+    head = bytes(buf[:2])
+    if size < 4 or head not in _ENCAPSULATION:
+        raise EventPacketCdrError(
+            f"EventPacket CDR: encapsulation {head.hex() or 'missing'} is not CDR_LE (0001) or CDR_BE (0000)"
+        )
+    stamp_s, u32, hw, qq = _STRUCTS[_ENCAPSULATION[head]]
+    if size < 16:
+        raise _truncated(buf, 12, "header.stamp") if size < 12 else _truncated(buf, 16, "header.frame_id")
+    sec, nanosec, n = stamp_s.unpack_from(buf, 4)
+    if 16 + n > size:
+        raise _truncated(buf, 16 + n, "header.frame_id")
+    frame_id = _string(buf, 16, n, "header.frame_id")
+    pos = _align(16 + n, 4)
+    if pos + 8 > size:
+        raise _truncated(buf, pos + 8, "height / width")
+    height, width = hw.unpack_from(buf, pos)
+    pos = _align(pos + 8, 8)
+    if pos + 16 > size:
+        raise _truncated(buf, pos + 16, "seq / time_base")
+    seq, time_base = qq.unpack_from(buf, pos)
+    pos += 16
+    if pos + 4 > size:
+        raise _truncated(buf, pos + 4, "encoding")
+    (n,) = u32.unpack_from(buf, pos)
+    if pos + 4 + n > size:
+        raise _truncated(buf, pos + 4 + n, "encoding")
+    encoding = _string(buf, pos + 4, n, "encoding")
+    pos += 4 + n
+    if pos + 1 > size:
+        raise _truncated(buf, pos + 1, "is_bigendian")
+    is_bigendian = buf[pos] != 0
+    pos = _align(pos + 1, 4)
+    if pos + 4 > size:
+        raise _truncated(buf, pos + 4, "events length")
+    (n,) = u32.unpack_from(buf, pos)
+    if pos + 4 + n > size:
+        raise _truncated(buf, pos + 4 + n, "events")
+    events = np.frombuffer(buf, np.uint8, n, pos + 4)
     return EventPacketView(
-        Header(Stamp(sec, nanosec), frame_id), height, width, seq, time_base, encoding, bool(is_bigendian),
-        events,
+        Header(Stamp(sec, nanosec), frame_id), height, width, seq, time_base, encoding, is_bigendian, events
     )

@@ -28,7 +28,7 @@ Event time (us) and ROS time (ns) per encoding (`to_ros_time_ns`):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from typing import Any, Literal, overload
 
@@ -262,6 +262,67 @@ class PacketDecoder:
             return np.empty(0, dtype=EVENT_DTYPE)
         st.events += events.size
         return events
+
+    def decode_run(
+        self, msgs: Sequence[RosMsg], space: Callable[[int], np.ndarray | None] | None = None
+    ) -> np.ndarray | None:
+        """Decode consecutive evt3 packets in one kernel call: the events [N] `EVENT_DTYPE` that
+        `decode` of each in turn would give, concatenated, and the same state and counts after.
+        `space(n_words)`: where to write them (`decode_evt3`'s `out`; the result is then a view of
+        its head where it was big enough), or None.
+
+        None (nothing decoded, state unchanged; decode each with `decode`) where one call might
+        not equal that: fewer than two messages, not all evt3 packets of the stream's sensor size
+        with an even payload, no valid time or time reference yet, a pending re-anchor, or a wrap
+        or a format error in the words (the per-packet checks then judge and count each packet).
+        Joining the words is exact because the evt3 state carries from packet to packet.
+        """
+        size, state = self._size, self._evt3
+        if (
+            len(msgs) < 2
+            or self.encoding != "evt3"
+            or size is None
+            or not state.has_valid_time
+            or self._ros_offset_ns is None
+            or self._offset_before_reset is not None
+        ):
+            return None
+        payloads = []
+        for msg in msgs:
+            if (
+                getattr(msg, "encoding", None) != "evt3"
+                or (getattr(msg, "height", None), getattr(msg, "width", None)) != size
+                or getattr(msg, "is_bigendian", False)
+                or not hasattr(msg, "time_base")
+            ):
+                return None
+            try:
+                view = memoryview(msg.events)
+            except TypeError:  # a list payload: the per-packet path reads it
+                return None
+            if view.nbytes % 2:
+                return None
+            payloads.append(view)
+        words = b"".join(payloads)
+        out = None if space is None else space(len(words) // 2)
+        try:
+            res = decode_evt3(words, state, width=size[1], height=size[0], out=out)
+        except EmotiveError:
+            return None
+        if res.wraps:
+            return None
+        for msg in msgs:
+            self._count_seq(msg)
+        st = self.stats
+        st.packets += len(msgs)
+        st.unknown_words += res.unknown_words
+        st.before_valid_time += res.before_valid_time
+        st.triggers += res.triggers.size
+        st.out_of_range += res.out_of_range
+        st.dropped += res.out_of_range + res.unknown_words + res.before_valid_time
+        st.events += res.events.size
+        self._evt3 = res.state
+        return res.events
 
     def _check_evt3_wraps(self, res: Evt3DecodeResult, epoch0: int, stamp_ns: int) -> int:
         """Tell the wraps the word decoder took in one packet from a jump back (module docstring).

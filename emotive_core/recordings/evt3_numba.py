@@ -1,7 +1,8 @@
 """The numba evt3 decoder: one compiled call per buffer, the default path of `decode_evt3`.
 
 One call sizes the outputs (a vectorised count of the ADDR_X, vector and trigger words: at
-most 1, 12 and 0 events each), allocates them and runs the evt3 state machine (word
+most 1, 12 and 0 events each), allocates them (or takes the caller's buffer where it holds
+them: the windower's free space, written in place) and runs the evt3 state machine (word
 semantics: `evt3_format`; the same results as the numpy decoder `evt3_numpy`, field for
 field). Once the time is valid, an inner loop takes the word types of most of a stream
 (ADDR_X, ADDR_Y, TIME_LOW) without a data-dependent branch (a random mix of them mispredicts
@@ -49,6 +50,8 @@ _FLAGS[ADDR_X], _FLAGS[ADDR_Y], _FLAGS[TIME_LOW] = 1, 2, 4
 for _c in range(16):
     if _c in (VECT_BASE_X, VECT_12, VECT_8, TIME_HIGH, EXT_TRIGGER) or (UNKNOWN_BITS >> _c) & 1:
         _FLAGS[_c] = 8
+#: `out` when the caller gives none (too small: the kernel allocates).
+_NO_OUT = np.empty(0, EVENT_DTYPE)
 #: Words a block of the sizing pass counts in 32-bit lanes (no overflow).
 _BLOCK = 1 << 30
 
@@ -65,11 +68,14 @@ def _decode_py(
     pol: KernelInt,
     popcount: np.ndarray,
     flags: np.ndarray,
+    out: np.ndarray,
 ) -> tuple[Any, ...]:
     """Decode words [N] uint16 from the state (valid, high, low, y, base, pol) (as `Evt3State`).
 
     popcount: [4096] uint8 set bits of a 12-bit payload; flags: [16]
-    uint8 `_FLAGS` (an argument, so that the compiler cannot turn its masks back into branches).
+    uint8 `_FLAGS` (an argument, so that the compiler cannot turn its masks back into branches);
+    out: EVENT_DTYPE [M], where the events are written (then the returned events are its head)
+    when M exceeds the sizing bound, else a new array is.
     Returns (events EVENT_DTYPE [k], triggers TRIGGER_DTYPE [m], valid, high, low, y, base, pol,
     out_of_range, unknown_words, before_valid_time, wraps, first valid time in us or -1).
     """
@@ -92,7 +98,8 @@ def _decode_py(
         n_vec += np.int64(bv)
         n_tr += np.int64(bt)
     n_ev = n_x + 12 * n_vec
-    events = np.empty(n_ev + 1, dtype=EVENT_DTYPE)  # + 1: the slot the branch-free writes land on
+    in_out = out.shape[0] > n_ev  # + 1: the slot the branch-free writes land on
+    events = out if in_out else np.empty(n_ev + 1, dtype=EVENT_DTYPE)
     triggers = np.empty(n_tr, dtype=TRIGGER_DTYPE)
     nt = 0
     unknown = 0
@@ -191,12 +198,13 @@ def _decode_py(
     m = np.int64(k)
     oor += n_x - before_x - (m - np.int64(k_vec))
     # dropped events: a view of the head, copied where it would pin much spare memory
-    out = events[:m].copy() if 2 * m < n_ev else events[:m]
-    return out, triggers[:nt], valid, high, low, y, base, pol, oor, unknown, before, wraps, first
+    head = events[:m].copy() if 2 * m < n_ev and not in_out else events[:m]
+    return head, triggers[:nt], valid, high, low, y, base, pol, oor, unknown, before, wraps, first
 
 
 def _build() -> Callable[..., tuple[Any, ...]]:
-    """Compile (or load) the one signature used: read-only uint16 words, int64 state."""
+    """Compile (or load) the one signature used: read-only uint16 words, int64 state, a writable
+    event array."""
     kernel = jit(_decode_py)
     probe = readonly(np.array([TIME_HIGH << 12, TIME_LOW << 12, ADDR_X << 12], dtype=np.uint16))
     decode_numba(probe, Evt3State(), 1, 1, kernel)
@@ -208,10 +216,17 @@ KERNELS: LazyKernels[Callable[..., tuple[Any, ...]]] = LazyKernels("the evt3 dec
 
 
 def decode_numba(
-    words: np.ndarray, st: Evt3State, width: int, height: int, kernel: Callable[..., tuple[Any, ...]]
+    words: np.ndarray,
+    st: Evt3State,
+    width: int,
+    height: int,
+    kernel: Callable[..., tuple[Any, ...]],
+    out: np.ndarray | None = None,
 ) -> Evt3DecodeResult:
     """Decode C-contiguous words [N] uint16 from state `st` (not modified) with the compiled
-    `kernel`; `width` and `height` are Python ints (one compiled signature)."""
+    `kernel`; `width` and `height` are Python ints (one compiled signature). `out`: a writable
+    C-contiguous EVENT_DTYPE array the events are written to (the result's events are then its
+    head) where it holds the decoder's bound (every ADDR_X word and 12 per vector word, + 1)."""
     if words.flags.writeable:
         words = readonly(words)  # one compiled signature whatever the payload
     events, triggers, valid, high, low, y, base, pol, oor, unknown, before, wraps, first = kernel(
@@ -226,6 +241,7 @@ def decode_numba(
         int(st.polarity),
         POPCOUNT_U8,
         _FLAGS,
+        _NO_OUT if out is None else out,
     )
     state = Evt3State(valid, high, low, y, base, pol, first if first >= 0 else st.first_time_us)
     return Evt3DecodeResult(events, triggers, oor, unknown, before, wraps, state)

@@ -15,6 +15,8 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Literal
 
+import numpy as np
+
 from emotive_core.numba_kernels import Backend
 from emotive_core.recordings import evt3_numba
 from emotive_core.recordings.evt3_encode import Evt3EncoderState, encode_evt3
@@ -72,13 +74,17 @@ def decode_evt3(
     width: int,
     height: int,
     backend: Backend = "auto",
+    out: np.ndarray | None = None,
 ) -> Evt3DecodeResult:
     """Decode one evt3 buffer; returns events (x < width, y < height, t in us) and the new state.
 
     `state` is not modified; pass `result.state` to the next call. `backend`: "auto" (numba
     when it imports and `EMOTIVE_NO_NUMBA` is unset, else numpy), "numba" or "numpy"; both
     give identical results. Raises Evt3FormatError for an odd byte count or a payload that is
-    not bytes, Evt3BackendError for an unknown backend or "numba" without numba.
+    not bytes, Evt3BackendError for an unknown backend or "numba" without numba. `out`: a
+    writable C-contiguous EVENT_DTYPE array the numba backend decodes into where it holds the
+    decoder's bound (the result's events are then a view of its head; compare their address);
+    elsewhere the events are a new array.
     """
     if width <= 0 or height <= 0:
         raise Evt3FormatError(f"evt3: sensor size must be positive, got width={width} height={height}")
@@ -86,7 +92,7 @@ def decode_evt3(
     words = as_words(buf)
     st = state if state is not None else Evt3State()
     if kernel is not None:
-        return evt3_numba.decode_numba(words, st, int(width), int(height), kernel)
+        return evt3_numba.decode_numba(words, st, int(width), int(height), kernel, out)
     return decode_numpy(words, replace(st), int(width), int(height))
 
 
