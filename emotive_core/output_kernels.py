@@ -128,16 +128,31 @@ def _need() -> _Compiled:
     return k
 
 
+def _out(out: np.ndarray | None, shape: tuple[int, ...], dtype: type) -> np.ndarray:
+    """`out` checked against `shape` / `dtype` (C-contiguous), or a new array."""
+    if out is None:
+        return np.empty(shape, dtype)
+    if out.shape != shape or out.dtype != dtype or not out.flags.c_contiguous or not out.flags.writeable:
+        raise ValueError(f"output kernels: out must be writable C-contiguous {np.dtype(dtype)} {shape}")
+    return out
+
+
 def scene_flow_block(
-    flow: np.ndarray, mid: np.ndarray, K: np.ndarray, depth: np.ndarray | None, stride: int = 1
+    flow: np.ndarray,
+    mid: np.ndarray,
+    K: np.ndarray,
+    depth: np.ndarray | None,
+    stride: int = 1,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """float32 `[ceil(H / stride), ceil(W / stride), 6]`: point `Z0 K^-1 u~` and displacement
     `Z0 K^-1((M - 1) u~ + M [O, 0])` at pixels (stride i, stride j), computed only there.
 
-    flow `[2, H, W]` px, mid `[H, W]`, K `[3, 3]`, depth `[H, W]` m (NaN = unknown) or None (`Z0 = 1`).
+    flow `[2, H, W]` px, mid `[H, W]`, K `[3, 3]`, depth `[H, W]` m (NaN = unknown) or None (`Z0 = 1`);
+    `out`: the float32 C-contiguous block to write into (returned), e.g. a message payload.
     """
     H, W = mid.shape
-    out = np.empty((-(-H // stride), -(-W // stride), 6), np.float32)
+    out = _out(out, (-(-H // stride), -(-W // stride), 6), np.float32)
     d = np.zeros((0, 0), np.float32) if depth is None else np.ascontiguousarray(depth, np.float32)
     kinv = np.ascontiguousarray(np.linalg.inv(np.asarray(K, np.float64)))
     f, m = np.ascontiguousarray(flow, np.float32), np.ascontiguousarray(mid, np.float32)
@@ -145,19 +160,25 @@ def scene_flow_block(
     return out
 
 
-def flow_wheel_bgr(flow: np.ndarray, max_flow: float | None, lut: np.ndarray, cells: int) -> np.ndarray:
-    """uint8 `[H, W, 3]` BGR: `msg_adapters.images.flow_to_bgr` in one pass (`lut`: its `_wheel_lut`)."""
+def flow_wheel_bgr(
+    flow: np.ndarray, max_flow: float | None, lut: np.ndarray, cells: int, out: np.ndarray | None = None
+) -> np.ndarray:
+    """uint8 `[H, W, 3]` BGR: `msg_adapters.images.flow_to_bgr` in one pass (`lut`: its `_wheel_lut`),
+    into `out` where given."""
     f = np.ascontiguousarray(flow, np.float32)
     k = _need()
     radius = float(max_flow) if max_flow is not None else k.max_radius(f) + 1e-5
-    out = np.empty((f.shape[1], f.shape[2], 3), np.uint8)
+    out = _out(out, (f.shape[1], f.shape[2], 3), np.uint8)
     k.flow_wheel(f, radius, lut, cells, out)
     return out
 
 
-def colour_index_bgr(mid: np.ndarray, log_range: float, lut: np.ndarray) -> np.ndarray:
-    """uint8 `[H, W, 3]` BGR: `msg_adapters.images.motion_in_depth_to_bgr` in one pass."""
+def colour_index_bgr(
+    mid: np.ndarray, log_range: float, lut: np.ndarray, out: np.ndarray | None = None
+) -> np.ndarray:
+    """uint8 `[H, W, 3]` BGR: `msg_adapters.images.motion_in_depth_to_bgr` in one pass, into `out`
+    where given."""
     m = np.ascontiguousarray(mid, np.float32)
-    out = np.empty((m.shape[0], m.shape[1], 3), np.uint8)
+    out = _out(out, (m.shape[0], m.shape[1], 3), np.uint8)
     _need().colour_index(m, 1.0 / (2.0 * log_range), lut, out)
     return out

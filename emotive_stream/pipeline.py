@@ -28,6 +28,7 @@ from emotive_core.errors import EmotiveError
 from emotive_core.events import check_sensor_size
 from emotive_stream import inputs, settings
 from emotive_stream.windows import EventWindower, Reset, Window, WindowerStats
+from msg_adapters.images import wire_array
 from msg_adapters.pointcloud import SCENE_FLOW_DTYPE, make_scene_flow_points
 
 if TYPE_CHECKING:
@@ -230,7 +231,9 @@ class WindowOutput:
         K = self.job.K if self.job.K is not None else nominal_intrinsics((H, W))
         if output_kernels.available():  # one pass into the cloud's float32 block (reference: below)
             mid, depth = self.motion_in_depth, self.job.depth
-            block = output_kernels.scene_flow_block(self.flow, mid, K, depth, stride)
+            shape = (-(-H // stride), -(-W // stride), 6)
+            out = wire_array(shape, np.float32)  # the message's payload itself
+            block = output_kernels.scene_flow_block(self.flow, mid, K, depth, stride, out)
             return block.view(SCENE_FLOW_DTYPE)[..., 0]
         if stride > 1:
             return np.ascontiguousarray(self._scene_flow_points(1)[::stride, ::stride])
@@ -471,8 +474,9 @@ class Pipeline:
                 reserved.append(view)
             return view
 
-        declared, bound = getattr(self.decoder, "sensor_size", None), self.config.sensor_size
-        inside = declared is not None and (bound is None or all(d <= b for d, b in zip(declared, bound)))
+        declared: tuple[int, int] | None = getattr(self.decoder, "sensor_size", None)
+        bound = self.config.sensor_size or declared  # every decoded event lies inside `declared`
+        inside = declared is not None and bound is not None and all(np.less_equal(declared, bound))
         events = decode_run(msgs, space if inside else None)
         if events is None:
             return None

@@ -116,13 +116,51 @@ def make_msg(backend: Backend, typename: str, /, **values: Any) -> Any:
     return cls(**values)
 
 
+def wire_array(shape: tuple[int, ...], dtype: Any) -> np.ndarray:
+    """An uninitialised-looking (zeroed) array `shape` of `dtype` whose memory is an rclpy uint8[]
+    payload (array('B')): an rclpy message built from the whole of it takes that memory as its
+    data without a copy (`_payload`). Builders write their outputs straight into one."""
+    dtype = np.dtype(dtype)
+    count = int(np.prod(shape))
+    return np.frombuffer(array.array("B", b"\0") * (count * dtype.itemsize), dtype, count).reshape(shape)
+
+
+def _wire_backing(data: np.ndarray) -> array.array[int] | None:
+    """The array('B') that C-contiguous `data` exactly covers (`wire_array`), else None."""
+    base: Any = data
+    while isinstance(base, np.ndarray):
+        base = base.base
+    owner = base.obj if isinstance(base, memoryview) else base
+    if (
+        isinstance(owner, array.array)
+        and owner.typecode == "B"
+        and len(owner) == data.nbytes
+        and data.flags.c_contiguous
+        and (data.nbytes == 0 or data.ctypes.data == owner.buffer_info()[0])
+    ):
+        return owner
+    return None
+
+
 def _payload(data: np.ndarray, backend: Backend) -> Any:
-    """uint8[] payload: numpy for rosbags, array('B') for rclpy (its setter takes it as is: one copy)."""
-    raw = np.ascontiguousarray(data).reshape(-1).view(np.uint8)
+    """uint8[] payload of `data` in row-major order: numpy for rosbags, array('B') for rclpy (its
+    setter takes it as is). For rclpy one pass writes `data` into the array's memory: a channel-last
+    view of channel-first planes (flow) channel by channel, 0.24 against 1.5 ms at 640x480x2
+    float32 for a contiguous copy and then the bytes (numpy's copy of such a view is element-wise);
+    an array made by `wire_array` is its own payload."""
     if backend == "rosbags":
-        return raw.copy()
-    out = array.array("B")
-    out.frombytes(raw.data)
+        return np.ascontiguousarray(data).reshape(-1).view(np.uint8).copy()
+    backing = _wire_backing(data)
+    if backing is not None:  # written in place (`wire_array`): no copy
+        return backing
+    out = array.array("B", b"\0") * data.nbytes  # a memset, not a copy
+    if data.dtype.names is not None or data.ndim != 3 or data.flags.c_contiguous:
+        # byte copy: numpy copies a structured array field by field, ~30x slower than memcpy
+        np.frombuffer(out, np.uint8)[:] = np.ascontiguousarray(data).reshape(-1).view(np.uint8)
+    else:
+        view = np.frombuffer(out, data.dtype).reshape(data.shape)
+        for c in range(data.shape[2]):
+            view[..., c] = data[..., c]
     return out
 
 
@@ -210,12 +248,15 @@ def _wheel_lut() -> np.ndarray:
     return _words(np.ascontiguousarray(uv_to_rgb(u, v)[..., ::-1]))  # beyond the disc: the rim colour
 
 
-def flow_to_bgr(flow: np.ndarray, max_flow: float | None = None) -> np.ndarray:
+def flow_to_bgr(
+    flow: np.ndarray, max_flow: float | None = None, out: np.ndarray | None = None
+) -> np.ndarray:
     """Colour-wheel visualisation (`emotive_core.colour_wheel`) of flow `[2, H, W]` -> uint8 `[H, W, 3]` BGR.
 
     `max_flow` (pixels) fixes the saturation radius; None normalises by the largest flow.
     Non-finite flow is shown black. A look-up table (`_wheel_lut`, 513 x 513 cells over the unit
     disc) replaces the wheel's per-pixel float64 maths: within a few levels of it, ~10x faster.
+    `out`: uint8 `[H, W, 3]` C-contiguous to write into (returned), e.g. a `wire_array`.
     """
     flow = np.asarray(flow)
     if flow.ndim != 3 or flow.shape[0] != 2 or 0 in flow.shape:
@@ -225,7 +266,7 @@ def flow_to_bgr(flow: np.ndarray, max_flow: float | None = None) -> np.ndarray:
     from emotive_core import output_kernels
 
     if output_kernels.available():  # one pass (this function's numpy below is its reference)
-        return output_kernels.flow_wheel_bgr(flow, max_flow, _wheel_lut(), _WHEEL_CELLS)
+        return output_kernels.flow_wheel_bgr(flow, max_flow, _wheel_lut(), _WHEEL_CELLS, out)
     u = flow[0].astype(np.float32)
     v = flow[1].astype(np.float32)
     bad = ~(np.isfinite(u) & np.isfinite(v))
@@ -238,17 +279,20 @@ def flow_to_bgr(flow: np.ndarray, max_flow: float | None = None) -> np.ndarray:
     scale = np.float32(half) / np.maximum(rad, np.float32(radius))  # saturate beyond the radius
     iu = np.rint(u * scale + np.float32(half)).astype(np.intp)
     iv = np.rint(v * scale + np.float32(half)).astype(np.intp)
-    return _lookup(_wheel_lut(), iv * _WHEEL_CELLS + iu, bad)
+    return _into(_lookup(_wheel_lut(), iv * _WHEEL_CELLS + iu, bad), out)
 
 
 def motion_in_depth_to_bgr(
-    mid: np.ndarray, log_range: float = float(np.log(2.0)), cmap: str = "RdBu_r"
+    mid: np.ndarray,
+    log_range: float = float(np.log(2.0)),
+    cmap: str = "RdBu_r",
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Diverging colour map of `log(M)` centred on M = 1 -> uint8 `[H, W, 3]` BGR.
 
     `log(M)` in `[-log_range, +log_range]` maps onto the colour map (M = 1 is its centre,
     white for RdBu_r; approaching (M < 1) blue, receding (M > 1) red); non-positive or
-    non-finite M is black.
+    non-finite M is black. `out`: as `flow_to_bgr`'s.
     """
     mid = np.asarray(mid)
     if mid.ndim != 2 or 0 in mid.shape:
@@ -258,14 +302,22 @@ def motion_in_depth_to_bgr(
     from emotive_core import output_kernels
 
     if output_kernels.available():  # one pass (the numpy below is its reference)
-        return output_kernels.colour_index_bgr(mid, log_range, _cmap_lut(cmap))
+        return output_kernels.colour_index_bgr(mid, log_range, _cmap_lut(cmap), out)
     mid = mid.astype(np.float32, copy=False)
     bad = ~(np.isfinite(mid) & (mid > 0))
     logm = np.log(np.where(bad, np.float32(1.0), mid))
     lut = _cmap_lut(cmap)
     # matplotlib's own quantisation of a float in [0, 1] to its N colours: floor(level * N), N -> N - 1
     idx = np.clip((0.5 + logm * np.float32(1.0 / (2.0 * log_range))) * len(lut), 0, len(lut) - 1)
-    return _lookup(lut, idx.astype(np.intp), bad)
+    return _into(_lookup(lut, idx.astype(np.intp), bad), out)
+
+
+def _into(image: np.ndarray, out: np.ndarray | None) -> np.ndarray:
+    """`image` copied into `out` (returned), or `image` itself where `out` is None."""
+    if out is None:
+        return image
+    out[...] = image
+    return out
 
 
 def _words(colours: np.ndarray) -> np.ndarray:
@@ -300,7 +352,9 @@ def flow_bgr8_msg(
     flow: np.ndarray, stamp_ns: int, frame_id: str, backend: Backend = "rclpy", max_flow: float | None = None
 ) -> Any:
     """`bgr8` Image of the flow colour wheel."""
-    return image_msg(flow_to_bgr(flow, max_flow), "bgr8", stamp_ns, frame_id, backend)
+    wire = backend == "rclpy" and np.ndim(flow) == 3
+    out = wire_array((*np.shape(flow)[1:], 3), np.uint8) if wire else None
+    return image_msg(flow_to_bgr(flow, max_flow, out), "bgr8", stamp_ns, frame_id, backend)
 
 
 def motion_in_depth_bgr8_msg(
@@ -311,7 +365,8 @@ def motion_in_depth_bgr8_msg(
     log_range: float = float(np.log(2.0)),
 ) -> Any:
     """`bgr8` Image of motion in depth (diverging colour map centred on 1)."""
-    return image_msg(motion_in_depth_to_bgr(mid, log_range), "bgr8", stamp_ns, frame_id, backend)
+    out = wire_array((*np.shape(mid), 3), np.uint8) if backend == "rclpy" and np.ndim(mid) == 2 else None
+    return image_msg(motion_in_depth_to_bgr(mid, log_range, out=out), "bgr8", stamp_ns, frame_id, backend)
 
 
 def _data_bytes(data: object) -> np.ndarray:

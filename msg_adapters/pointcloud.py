@@ -9,6 +9,7 @@ when any coordinate or velocity is NaN / infinite. No sensor_msgs_py is needed.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Literal
 
 import numpy as np
@@ -119,7 +120,8 @@ def scene_flow_msg(points: np.ndarray, stamp_ns: int, frame_id: str, backend: Ba
                 src = src.view(src.dtype.str[0] + "u4")
             packed[n] = src
     floats = packed.reshape(-1).view(np.dtype("f4").newbyteorder(order)).reshape(-1, len(names))[:, :6]
-    finite = bool(np.isfinite(floats).all()) if packed.size else True
+    # a float64 sum of float32 values cannot overflow: it is finite exactly when every value is
+    finite = math.isfinite(floats.sum(dtype=np.float64)) if packed.size else True
     fields_ = [
         make_msg(backend, "PointField", name=n, offset=4 * i, datatype=_FLOAT32, count=1)
         for i, n in enumerate(names)

@@ -52,9 +52,12 @@ def _packets(seed: int, n_packets: int = 60, *, t_first: int = 5_000, runs: bool
     return out
 
 
-def _packet(seq: int, t_us: int, data: np.ndarray, encoding: str = "evt3", size: tuple[int, int] = (H, W)) -> Any:
+def _packet(
+    seq: int, t_us: int, data: np.ndarray, encoding: str = "evt3", size: tuple[int, int] = (H, W)
+) -> Any:
     stamp_ns = T0_NS + t_us * 1000
-    header = SimpleNamespace(stamp=SimpleNamespace(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9), frame_id="cam")
+    stamp = SimpleNamespace(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
+    header = SimpleNamespace(stamp=stamp, frame_id="cam")
     return SimpleNamespace(
         header=header, height=size[0], width=size[1], seq=seq, time_base=0, encoding=encoding,
         is_bigendian=False, events=data,
@@ -96,7 +99,8 @@ def test_decode_into_a_given_buffer_only_where_it_holds_the_bound() -> None:
     msgs = _packets(3, 5)
     words = b"".join(bytes(m.events) for m in msgs)
     want = decode_evt3(words, width=W, height=H).events
-    big, small = np.empty(6 * len(words) + 1, EVENT_DTYPE), np.empty(3, EVENT_DTYPE)  # 12 per word
+    big = np.empty(6 * len(words) + 1, EVENT_DTYPE)  # 12 events per 2-byte word, + 1
+    small = np.empty(3, EVENT_DTYPE)
     into_big = decode_evt3(words, width=W, height=H, out=big).events
     into_small = decode_evt3(words, width=W, height=H, out=small).events
     np.testing.assert_array_equal(into_big, want)
@@ -111,7 +115,10 @@ def _decoder_after(msgs: list[Any]) -> PacketDecoder:
     return dec
 
 
-@pytest.mark.parametrize("case", ["no valid time", "odd payload", "another encoding", "another size", "a wrap"])
+CASES = ["no valid time", "odd payload", "another encoding", "another size", "a wrap"]
+
+
+@pytest.mark.parametrize("case", CASES)
 def test_decode_run_refuses_what_one_pass_could_get_wrong(case: str) -> None:
     """None and nothing changed; the per-packet path then judges each packet."""
     msgs = _packets(4, 8)
@@ -177,7 +184,10 @@ def test_push_reserved_equals_push() -> None:
         assert len(space) >= len(c)
         space[: len(c)] = c
         have += got.push_reserved(len(c))
-    assert [(w.epoch, w.index, w.t_start_us) for w in have] == [(w.epoch, w.index, w.t_start_us) for w in want]
+    def key(ws: list[Any]) -> list[tuple[int, int, int]]:
+        return [(w.epoch, w.index, w.t_start_us) for w in ws]
+
+    assert key(have) == key(want)
     for a, b in zip(have, want, strict=True):
         np.testing.assert_array_equal(a.events_curr, b.events_curr)
         np.testing.assert_array_equal(a.events_prev, b.events_prev)
@@ -193,7 +203,8 @@ def test_feed_run_gives_the_jobs_of_feeding_each_packet(sensor_size: tuple[int, 
     msgs = _packets(7, 80)
 
     def pipe() -> Pipeline:
-        return Pipeline(MeanDisplacementPredictor(), PipelineConfig(window_us=10_000, sensor_size=sensor_size))
+        config = PipelineConfig(window_us=10_000, sensor_size=sensor_size)
+        return Pipeline(MeanDisplacementPredictor(), config)
 
     ref, got = pipe(), pipe()
     want = [j for m in msgs for j in ref.feed(m)]
@@ -229,4 +240,5 @@ def test_a_bad_packet_in_a_run_costs_only_itself() -> None:
         stream.publisher.stop()
     assert pipe.windower.stats.events_in == ref.windower.stats.events_in > 0
     snap = pipe.stats_snapshot().decoder
-    assert snap.bad_packets == 1 and snap.packets == len(msgs) and snap.events == ref.stats_snapshot().decoder.events
+    assert snap.bad_packets == 1 and snap.packets == len(msgs)
+    assert snap.events == ref.stats_snapshot().decoder.events
