@@ -6,7 +6,10 @@ built (flow, motion in depth, both visualisations, the scene-flow cloud; `msg_ad
 classes). CPU time (`time.thread_time`, robust to other processes' load) per window, per stage,
 median over the windows after a warm-up; then the top functions by cumulative time (cProfile).
 
-    .venv/bin/python bench/node_cost.py [--seconds 1.0] [--rate 5e6] [--top 25]
+    .venv/bin/python bench/node_cost.py [--seconds 1.0] [--rate 5e6] [--top 25] [--run 3]
+
+Packets are decoded and windowed in runs of `--run` (`Pipeline.feed_run`), as the node's decode
+thread hands on the packets that wait (event_intake.py); `--run 1` feeds them one by one.
 
 `--trajectory SCALE` instead times the `~/trajectory` message of the embedded default model run at
 input_scale SCALE (1 iteration, the real-time profile's) on one window of these packets: the message at
@@ -37,6 +40,9 @@ def main() -> None:
     ap.add_argument("--top", type=int, default=25)
     ap.add_argument("--trajectory", type=float, default=0.0, metavar="SCALE")
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument(
+        "--run", type=int, default=3, help="packets decoded together (the node's mean: ~3; 1 = one by one)"
+    )
     args = ap.parse_args()
     if args.trajectory:
         trajectory_cost(args.rate, args.trajectory, args.repeats)
@@ -55,9 +61,12 @@ def main() -> None:
     def one_pass(times: dict[str, list[float]] | None) -> None:
         pipe = Pipeline(MeanDisplacementPredictor(), PipelineConfig(window_us=100_000))
         acc = 0.0
-        for m in msgs:
+        for i in range(0, len(msgs), args.run):
+            run = msgs[i : i + args.run]
             t = time.thread_time()
-            jobs = pipe.feed(m)
+            jobs = pipe.feed_run(run) if len(run) > 1 else None  # the node's decode thread: runs
+            if jobs is None:
+                jobs = [j for m in run for j in pipe.feed(m)]
             acc += time.thread_time() - t
             for job in jobs:
                 marks = [("decode+window", acc)]
