@@ -242,3 +242,41 @@ def test_a_bad_packet_in_a_run_costs_only_itself() -> None:
     snap = pipe.stats_snapshot().decoder
     assert snap.bad_packets == 1 and snap.packets == len(msgs)
     assert snap.events == ref.stats_snapshot().decoder.events
+
+
+def test_the_intake_hands_on_every_waiting_packet_at_once_and_a_bad_read_costs_only_itself() -> None:
+    import threading
+
+    from emotive_ros.event_intake import MAX_RUN, EventIntake
+    from emotive_stream.live import IntakeCounters
+
+    runs: list[list[Any]] = []
+    errors: list[Exception] = []
+    first, release = threading.Event(), threading.Event()
+
+    def handle(msgs: list[Any], received: float) -> None:
+        runs.append(msgs)
+        first.set()
+        release.wait(10)
+
+    def read(raw: bytes) -> Any:
+        if raw == b"bad":
+            raise ValueError("unreadable")
+        return raw.decode()
+
+    intake = EventIntake(MAX_RUN * 4, handle, errors.append, IntakeCounters())
+    try:
+        intake.put(b"p0", read)
+        assert first.wait(10)  # the decode thread is inside handle(["p0"]): the others wait
+        for k in range(1, MAX_RUN + 3):
+            intake.put(b"bad" if k == 5 else f"p{k}".encode(), read)
+        release.set()
+        deadline = threading.Event()
+        while (intake.inbox or intake.decoding) and not deadline.wait(0.01):
+            pass
+    finally:
+        intake.stop()
+    want = [f"p{k}" for k in range(MAX_RUN + 3) if k != 5]
+    assert [m for r in runs for m in r] == want
+    assert [len(r) for r in runs] == [1, MAX_RUN - 1, 2]  # at most MAX_RUN taken at once
+    assert len(errors) == 1 and "unreadable" in str(errors[0])
