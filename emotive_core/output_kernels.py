@@ -20,7 +20,14 @@ import numpy as np
 
 from emotive_core.numba_kernels import LazyKernels, jit
 
-__all__ = ["KERNELS", "available", "colour_index_bgr", "flow_wheel_bgr", "scene_flow_block"]
+__all__ = [
+    "KERNELS",
+    "available",
+    "colour_index_bgr",
+    "flow_wheel_bgr",
+    "scene_flow_block",
+    "scene_flow_block_shape",
+]
 
 
 def _scene_flow_py(
@@ -137,6 +144,11 @@ def _out(out: np.ndarray | None, shape: tuple[int, ...], dtype: type) -> np.ndar
     return out
 
 
+def scene_flow_block_shape(size: tuple[int, int], stride: int) -> tuple[int, int, int]:
+    """`scene_flow_block`'s shape for a sensor `size` (H, W) and `stride`: [ceil(H / s), ceil(W / s), 6]."""
+    return -(-size[0] // stride), -(-size[1] // stride), 6
+
+
 def scene_flow_block(
     flow: np.ndarray,
     mid: np.ndarray,
@@ -152,7 +164,7 @@ def scene_flow_block(
     `out`: the float32 C-contiguous block to write into (returned), e.g. a message payload.
     """
     H, W = mid.shape
-    out = _out(out, (-(-H // stride), -(-W // stride), 6), np.float32)
+    out = _out(out, scene_flow_block_shape((H, W), stride), np.float32)
     d = np.zeros((0, 0), np.float32) if depth is None else np.ascontiguousarray(depth, np.float32)
     kinv = np.ascontiguousarray(np.linalg.inv(np.asarray(K, np.float64)))
     f, m = np.ascontiguousarray(flow, np.float32), np.ascontiguousarray(mid, np.float32)

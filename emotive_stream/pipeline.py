@@ -231,8 +231,7 @@ class WindowOutput:
         K = self.job.K if self.job.K is not None else nominal_intrinsics((H, W))
         if output_kernels.available():  # one pass into the cloud's float32 block (reference: below)
             mid, depth = self.motion_in_depth, self.job.depth
-            shape = (-(-H // stride), -(-W // stride), 6)
-            out = wire_array(shape, np.float32)  # the message's payload itself
+            out = wire_array(output_kernels.scene_flow_block_shape((H, W), stride), np.float32)  # the payload
             block = output_kernels.scene_flow_block(self.flow, mid, K, depth, stride, out)
             return block.view(SCENE_FLOW_DTYPE)[..., 0]
         if stride > 1:

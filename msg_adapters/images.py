@@ -117,7 +117,7 @@ def make_msg(backend: Backend, typename: str, /, **values: Any) -> Any:
 
 
 def wire_array(shape: tuple[int, ...], dtype: Any) -> np.ndarray:
-    """An uninitialised-looking (zeroed) array `shape` of `dtype` whose memory is an rclpy uint8[]
+    """A zeroed array `shape` of `dtype` whose memory is an rclpy uint8[]
     payload (array('B')): an rclpy message built from the whole of it takes that memory as its
     data without a copy (`_payload`). Builders write their outputs straight into one."""
     dtype = np.dtype(dtype)
@@ -312,6 +312,12 @@ def motion_in_depth_to_bgr(
     return _into(_lookup(lut, idx.astype(np.intp), bad), out)
 
 
+def _bgr8_payload(hw: tuple[int, ...], backend: Backend) -> np.ndarray | None:
+    """uint8 `[H, W, 3]` for a colour image to be written into: its rclpy payload (`wire_array`),
+    None for rosbags (the builder allocates)."""
+    return wire_array((*hw, 3), np.uint8) if backend == "rclpy" else None
+
+
 def _into(image: np.ndarray, out: np.ndarray | None) -> np.ndarray:
     """`image` copied into `out` (returned), or `image` itself where `out` is None."""
     if out is None:
@@ -352,8 +358,7 @@ def flow_bgr8_msg(
     flow: np.ndarray, stamp_ns: int, frame_id: str, backend: Backend = "rclpy", max_flow: float | None = None
 ) -> Any:
     """`bgr8` Image of the flow colour wheel."""
-    wire = backend == "rclpy" and np.ndim(flow) == 3
-    out = wire_array((*np.shape(flow)[1:], 3), np.uint8) if wire else None
+    out = _bgr8_payload(np.shape(flow)[1:], backend) if np.ndim(flow) == 3 else None
     return image_msg(flow_to_bgr(flow, max_flow, out), "bgr8", stamp_ns, frame_id, backend)
 
 
@@ -365,7 +370,7 @@ def motion_in_depth_bgr8_msg(
     log_range: float = float(np.log(2.0)),
 ) -> Any:
     """`bgr8` Image of motion in depth (diverging colour map centred on 1)."""
-    out = wire_array((*np.shape(mid), 3), np.uint8) if backend == "rclpy" and np.ndim(mid) == 2 else None
+    out = _bgr8_payload(np.shape(mid), backend) if np.ndim(mid) == 2 else None
     return image_msg(motion_in_depth_to_bgr(mid, log_range, out=out), "bgr8", stamp_ns, frame_id, backend)
 
 
