@@ -5,8 +5,8 @@
 /**:
   ros__parameters:
     streaming: true        # previous window's voxel and feature map reused (one encoder pass per window)
-    iterations: 1          # docs/benchmarks.md "Streaming" / "Real-time profile": 1 is within 1 % of 2 and 6 for this model
-    input_scale: 0.2       # 640x480 -> 128x96, the embedded default's training size (what `auto` picks there); 0.25: EPE 7.4 vs 5.0 px
+    iterations: 1          # docs/benchmarks.md 2026-12-24 "pan-trained default": EPE 2.49 px at 1, 2.28 at 2, 2.25 at 6; each more costs ~10 ms a window, which 2 cores do not have
+    input_scale: 0.2       # 640x480 -> 128x96, the embedded default's input size (what `auto` picks there)
     precision: fp32        # bf16 measured 1.8x SLOWER at this input size even on an AMX CPU (docs/benchmarks.md)
     backend: onnxruntime   # the network in ONNX Runtime: 0.65-0.71x torch eager at this size, same outputs to 3e-5 px
     num_threads: 1         # one torch thread: no over-subscription collapse when other processes share the cores

@@ -1,10 +1,10 @@
-"""The embedded default model (`emotive_core/weights/default.pt`) on a synthetic sequence it never saw.
+"""The embedded default model (`emotive_core/weights/default.pt`) on data it never saw.
 
-Its card reports EPE at 0.41x zero flow and log-mid at 0.39x `M = 1` on the held-out split; here one
-fresh sequence per condition (seeds outside the training set) must stay clearly below both (measured
-0.51x and 0.45x), so a broken, stale or mis-loaded checkpoint fails (the previous default's log-mid
-was 2.4x `M = 1`). The label-free score must agree on generated windows, and the default must keep
-sharpening the one shared real recording where its motion is right (evk4_rect).
+It must read motion from the events: a known pan added to fresh generated windows moves its flow by
+most of the pan on both axes (the previous default, a driving-scene prior, moved by 0.01 of it;
+docs/unlabelled.md). It must beat zero flow and `M = 1` on fresh driving sequences (seeds outside the
+training set), the label-free score must agree with the labels on them, and it must sharpen real
+recordings (evk4_rect, evbench seq 3) beyond zero flow. A broken, stale or mis-loaded checkpoint fails.
 """
 
 from __future__ import annotations
@@ -14,12 +14,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from emotive_core.data.loader import pan_sample
 from emotive_core.data.sample import Sample
 from emotive_core.data.synthetic import SceneConfig, generate_sequence
 from emotive_core.metrics import mid_valid_mask
 from emotive_core.model.inference import Emotive, default_checkpoint
 
 SEED = 20261214  # not a training seed (the card's data uses seed 0)
+#: EPE / zero flow's and log-mid / M = 1's on the unseen driving windows: measured 0.79 and 0.79 (a
+#: random model is about 1; the model card's split: 0.86x and 0.68x, emotive_core/weights/MODEL_CARD.md)
+EPE_MAX, MID_MAX = 0.9, 0.9
 
 
 @pytest.fixture(scope="module")
@@ -41,6 +45,31 @@ def unseen() -> list[Sample]:
     return out
 
 
+def _mean_flow(model: Emotive, s: Sample) -> np.ndarray:
+    """Mean predicted flow (px) over the labelled pixels, [2]."""
+    m = model.predict(s.events_prev, s.events_curr, s.sensor_size, s.t_start_us, s.window_us)
+    return np.asarray(m.flow)[:, s.flow_valid].mean(axis=1)
+
+
+def test_the_default_follows_a_pan_added_to_the_events_on_both_axes(
+    model: Emotive, unseen: list[Sample]
+) -> None:
+    """`scripts/pan_gain.py`'s generated check (same windows): each event moved by `v tau` (8 px per
+    window, both signs), the mean flow must move by most of `v` along x and along y (gain 1 = all)."""
+    pan, gains = 8.0, []
+    for s in unseen:
+        f0 = _mean_flow(model, s)
+        for axis in (0, 1):
+            for sign in (1.0, -1.0):
+                v = [0.0, 0.0]
+                v[axis] = sign * pan
+                gains.append((_mean_flow(model, pan_sample(s, v[0], v[1]))[axis] - f0[axis]) / v[axis])
+    g = np.asarray(gains).reshape(-1, 2, 2)
+    gx, gy = float(g[:, 0].mean()), float(g[:, 1].mean())
+    # measured 0.77 / 0.99, every window > 0.15; the previous default 0.01 / 0.09 (scripts/pan_gain.py)
+    assert gx > 0.6 and gy > 0.6 and g.min() > 0.0, (gx, gy, float(g.min()))
+
+
 def test_embedded_model_beats_zero_flow_and_unit_mid_on_unseen_sequences(
     model: Emotive, unseen: list[Sample]
 ) -> None:
@@ -56,19 +85,18 @@ def test_embedded_model_beats_zero_flow_and_unit_mid_on_unseen_sequences(
         log_err.append(float(np.abs(np.log(np.clip(m.motion_in_depth[ok], 1e-6, None)) - log_gt).mean()))
         log_zero.append(float(np.abs(log_gt).mean()))
     ratio = np.mean(err) / np.mean(zero)
-    assert ratio < 0.7, f"EPE {np.mean(err):.2f} px vs zero flow {np.mean(zero):.2f} px ({ratio:.2f}x)"
-    assert all(np.isfinite(m).all() for m in mids)
     mid_ratio = np.mean(log_err) / np.mean(log_zero)
-    assert mid_ratio < 0.7, f"log-mid {np.mean(log_err) * 1e4:.0f} vs M = 1 {np.mean(log_zero) * 1e4:.0f}"
+    msg = f"EPE {ratio:.2f}x zero flow, log-mid {mid_ratio:.2f}x M = 1"
+    assert ratio < EPE_MAX and mid_ratio < MID_MAX, msg
+    assert all(np.isfinite(m).all() for m in mids)
 
 
 def test_the_label_free_score_agrees_with_the_labels_on_generated_windows(
     model: Emotive, unseen: list[Sample]
 ) -> None:
     """End to end through `score_window` (model -> warp -> FWL): on generated windows, where its EPE
-    is well below zero flow's (above), the default sharpens the events (blurred FWL; zero flow gives 1,
-    a flow of the wrong sign less). So an FWL of about 1 on a real recording is the model, not the
-    scorer."""
+    is below zero flow's (above), the default sharpens the events (blurred FWL; zero flow gives 1, a
+    flow of the wrong sign less). So a real recording's FWL says what the model does, not the scorer."""
     from emotive_core.unsupervised.score import score_window
 
     lin, traj = [], []
@@ -78,13 +106,14 @@ def test_the_label_free_score_agrees_with_the_labels_on_generated_windows(
         assert fwl["zero"].blurred == pytest.approx(1.0)
         lin.append(fwl["model_linear"].blurred)
         traj.append(fwl["model_trajectory"].blurred)
-    assert np.median(lin) > 1.2 and np.median(traj) > 1.2, (lin, traj)  # measured 1.45 and 1.48
+    med_lin, med_traj = float(np.median(lin)), float(np.median(traj))
+    assert med_lin > 1.2 and med_traj > 1.2, (med_lin, med_traj)  # measured 1.42 and 1.42
 
 
-def test_the_default_sharpens_the_real_recording_it_reads(model: Emotive, real_data: Path) -> None:
-    """The one shared real recording where the shipped default's motion is right (docs/unlabelled.md:
-    blurred FWL 1.636 trajectory / 1.434 linear, median of 9 windows; zero flow 1): a stale or
-    broken default, or a change in the recording path (reader, windows, input scale), fails here."""
+def test_the_default_sharpens_a_fast_720p_recording(model: Emotive, real_data: Path) -> None:
+    """evk4_rect (720 x 1280, fast motion; docs/unlabelled.md): blurred FWL 1.486 trajectory / 1.481
+    linear, median of 9 windows (zero flow 1): a stale or broken default, or a change in the recording
+    path (reader, windows, input scale), fails here."""
     from emotive_core.unsupervised.score import score_window
     from emotive_core.unsupervised.windows import WINDOW_US, load_events, window_starts
 
@@ -93,4 +122,18 @@ def test_the_default_sharpens_the_real_recording_it_reads(model: Emotive, real_d
     fwl = [score_window(model, events, size, t0, baseline=False).fwl for t0 in t0s]
     traj = np.median([f["model_trajectory"].blurred for f in fwl])
     lin = np.median([f["model_linear"].blurred for f in fwl])
-    assert len(t0s) == 9 and traj > 1.5 and lin > 1.3, (len(t0s), traj, lin)
+    assert len(t0s) == 9 and traj > 1.35 and lin > 1.35, (len(t0s), traj, lin)
+
+
+def test_the_default_sharpens_a_tilting_real_camera(model: Emotive, real_data: Path) -> None:
+    """evbench seq 3 (a DAVIS240 tilting past a scene; docs/unlabelled.md): 1.230 (trajectory warp,
+    median of 10 windows); the previous default, which did not read motion, scored 1.012 (zero flow
+    1, the global translation 1.294)."""
+    from emotive_core.unsupervised.score import score_window
+    from emotive_core.unsupervised.windows import WINDOW_US, load_events, window_starts
+
+    events, size = load_events(real_data / "evbench" / "seq_0003_e.mat", (180, 240))
+    t0s = window_starts(int(events["t"][0]) + WINDOW_US, int(events["t"][-1]), WINDOW_US)
+    fwl = [score_window(model, events, size, t0, baseline=False).fwl for t0 in t0s]
+    traj = np.median([f["model_trajectory"].blurred for f in fwl])
+    assert len(t0s) == 10 and traj > 1.15, (len(t0s), traj)

@@ -13,15 +13,16 @@ from emotive_stream.predictors import MeanDisplacementPredictor, load_predictor
 from emotive_stream.settings import SettingError
 
 
-def test_default_checkpoint_records_its_training_size_and_auto_picks_it() -> None:
+def test_default_checkpoint_records_its_input_size_and_auto_picks_it() -> None:
     if default_checkpoint() is None:
         pytest.skip("this build ships no default checkpoint")
     import torch
 
     raw = torch.load(default_checkpoint(), map_location="cpu", weights_only=True)
-    gen = raw["extra"]["train_config"]["data"]["generate"]  # what the shipped run trained on
+    crop = raw["extra"]["train_config"]["data"]["augment"]["crop"]  # the shipped run trained on 96x128 crops
+    assert tuple(raw["extra"]["input_size"]) == tuple(crop) == (96, 128)  # stamped by publish_default.py
     model = load_predictor("", "cpu")
-    assert model.input_size == (gen["height"], gen["width"]) == (96, 128)
+    assert model.input_size == (96, 128)
     pipe = Pipeline(model.predictor, PipelineConfig(input_scale="auto", model_input_size=model.input_size))
     assert pipe.input_scale_for((480, 640)) == pytest.approx(0.2)  # 640x480 -> 128x96
     assert pipe.input_scale_for((260, 346)) == pytest.approx(math.sqrt(96 * 128 / (260 * 346)))
@@ -41,6 +42,9 @@ def test_training_size_sources_in_order() -> None:
     assert training_input_size({"train_size": [320, 480], "train_config": cfg_crop}) is None
     assert training_input_size({"train_config": {"data": {"root": "/d", "augment": {}}}}) is None  # unknown
     assert training_input_size({"train_size": [10, 20], "train_config": cfg}) == (10, 20)
+    # a published checkpoint's stamp comes first, crops or not
+    stamped = {"input_size": [96, 128], "train_size": [320, 480], "train_config": cfg_crop}
+    assert training_input_size(stamped) == (96, 128)
     assert auto_input_scale((480, 640), None) == 1.0
 
 

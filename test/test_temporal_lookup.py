@@ -144,8 +144,11 @@ def test_the_shipped_checkpoint_keeps_the_lookup_it_was_trained_with() -> None:
     path = default_checkpoint()
     if path is None:
         pytest.skip("no embedded default checkpoint")
-    net, _ = load_checkpoint(path)
-    assert (net.cfg.temporal_offset, net.cfg.first_block) == ("key_time", "zeros")
+    net, meta = load_checkpoint(path)
+    trained = meta["extra"]["train_config"]["model"]  # the config its training run wrote
+    got = (net.cfg.temporal_offset, net.cfg.first_block)
+    assert got == (trained["temporal_offset"], trained["first_block"])
+    assert got == ("centres", "remap")  # the corrected lookup (docs/fidelity.md)
 
 
 def test_default_sigma_is_the_papers_10_in_kymograph_bins() -> None:

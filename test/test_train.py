@@ -411,5 +411,9 @@ def test_init_fine_tunes_a_checkpoint(samples, tmp_path):
                  init=tmp_path / "a" / "model.pt")
     assert fine.step == 4 and fine.net is not None
     assert any(not torch.equal(fine.net.state_dict()[k], v) for k, v in ref["state_dict"].items())
+    # provenance: the fine-tuned model names the weights it started from (their SHA-256 as stored)
+    init = torch.load(tmp_path / "c" / "model.pt", weights_only=True)["extra"]["init"]
+    assert init == {"path": str(tmp_path / "a" / "model.pt"), "state_dict_sha256": ref["state_dict_sha256"]}
+    assert "init" not in ref["extra"]  # a run from scratch records none
     with pytest.raises(TrainError, match="--init"):
         train(other, tmp_path / "d", train_set=samples, progress=False, init=tmp_path / "missing.pt")

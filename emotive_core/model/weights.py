@@ -12,6 +12,8 @@ DEFAULT_SHA256 = "default.pt.sha256"  # `sha256sum` line of the shipped file, ch
 MODEL_CARD = "MODEL_CARD.md"
 # Points the node, the bag tool and the demo at another checkpoint (or "" for none).
 ENV_VAR = "EMOTIVE_DEFAULT_CHECKPOINT"
+#: `extra` key of a published checkpoint's input size (H, W) for `input_scale: auto`
+INPUT_SIZE_KEY = "input_size"
 
 
 def default_checkpoint() -> Path | None:
@@ -33,14 +35,18 @@ def model_card() -> Path | None:
 
 
 def training_input_size(extra: dict | None) -> tuple[int, int] | None:
-    """(H, W) of the whole frames a checkpoint was trained on, from its `extra` metadata, for
-    `input_scale: auto` to match; None when it was trained on crops (`augment.crop`: crops keep the
-    sensor's pixel scale, so auto runs it at scale 1) or does not say. Read, in order: the crop
-    (None), `extra["train_size"]` (written by `emotive-train`), the size of generated training data
-    (`...["data"]["generate"]` when `data.root` is unset). The shipped default.pt carries the last.
+    """(H, W) whose pixel count `input_scale: auto` brings a sensor to, from a checkpoint's `extra`
+    metadata; None (auto runs at scale 1) when it does not say. Read, in order:
+    `extra["input_size"]` (stamped when a checkpoint is published, `scripts/publish_default.py`),
+    None for a model trained on crops (`augment.crop`: crops keep the sensor's pixel scale),
+    `extra["train_size"]` (written by `emotive-train`), the size of generated training data
+    (`...["data"]["generate"]` when `data.root` is unset).
     """
     if not extra:
         return None
+    stamped = extra.get(INPUT_SIZE_KEY)
+    if stamped is not None:
+        return int(stamped[0]), int(stamped[1])
     data = (extra.get("train_config") or {}).get("data") or {}
     if (data.get("augment") or {}).get("crop"):
         return None  # crops of frames at the sensor's own pixel scale (its train_size is the crop)

@@ -22,9 +22,10 @@ MODEL_FILE = "model.pt"
 
 def save_checkpoints(out: Path, model: TrainModel, cfg: TrainConfig, opt: torch.optim.Optimizer,
                      sched: torch.optim.lr_scheduler.LRScheduler, step: int, elapsed_s: float, final: bool,
-                     train_size: tuple[int, int] | None = None) -> Path:
+                     train_size: tuple[int, int] | None = None, init: dict[str, str] | None = None) -> Path:
     """`checkpoint_last.pt` (weights + resume state) and, when `final`, `model.pt` (weights only),
-    atomically, with the model engineer's `save_checkpoint` (both load with `Emotive.from_checkpoint`)."""
+    atomically, with the model engineer's `save_checkpoint` (both load with `Emotive.from_checkpoint`).
+    `init`: the `--init` checkpoint's path and weights' SHA-256, recorded as `extra["init"]`."""
     from emotive_core.model.inference import save_checkpoint
 
     net = unwrap(model)
@@ -37,6 +38,8 @@ def save_checkpoints(out: Path, model: TrainModel, cfg: TrainConfig, opt: torch.
     info = {"step": int(step), "elapsed_s": float(elapsed_s), "train_config": cfg.to_dict()}
     if train_size is not None:  # (H, W) of the training inputs: `input_scale: auto` of the node reads it
         info["train_size"] = [int(train_size[0]), int(train_size[1])]
+    if init is not None:  # provenance of a fine-tuning run (a chain of --init stages, e.g. the default)
+        info["init"] = dict(init)
     path = out / CHECKPOINT
     save_checkpoint(path, net, extra={**info, "train_state": state})
     if final:

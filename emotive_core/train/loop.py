@@ -88,8 +88,9 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
     if steps is not None:
         cfg = dataclasses.replace(cfg, optim=dataclasses.replace(cfg.optim, steps=int(steps)))
     init_weights: dict[str, torch.Tensor] | None = None
+    init_record: dict[str, str] | None = None  # written into the checkpoints: which weights it started from
     if init is not None:
-        from emotive_core.model.inference import CheckpointError, load_checkpoint
+        from emotive_core.model.inference import CheckpointError, load_checkpoint, state_dict_sha256
 
         try:
             init_net, _ = load_checkpoint(init)
@@ -97,6 +98,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
             raise TrainError(f"--init: {exc}") from exc
         cfg = dataclasses.replace(cfg, model=init_net.cfg)
         init_weights = init_net.state_dict()
+        init_record = {"path": str(init), "state_dict_sha256": state_dict_sha256(init_weights)}
     if cfg.run.threads:
         torch.set_num_threads(int(cfg.run.threads))
     env = init_distributed(device)
@@ -213,7 +215,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
     def checkpoint(final: bool) -> None:
         if env.is_main:
             save_checkpoints(out, model, cfg, opt, sched, step, elapsed_before + time.monotonic() - t_begin,
-                             final, train_size)
+                             final, train_size, init_record)
             write_logs(out, train_rows, val_rows, summary(), max(1, cfg.run.log_every), cfg.loss.lambda_t)
 
     stopped = step >= stop_at
