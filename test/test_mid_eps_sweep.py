@@ -2,24 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
+from script_module import load_script
 
 from emotive_core.motion_in_depth import motion_in_depth_from_values
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "mid_eps_sweep.py"
-
 
 def _load():
-    spec = importlib.util.spec_from_file_location("mid_eps_sweep", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("mid_eps_sweep")
 
 
 def test_table_by_hand() -> None:

@@ -4,26 +4,20 @@
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 from pathlib import Path
 
 import pytest
 import torch
+from script_module import load_script
 from tiny_model import TINY
 
 from emotive_core.model.config import ModelConfig
 from emotive_core.model.inference import CheckpointError, Emotive
 from emotive_core.model.weights import training_input_size
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "publish_default.py"
-
 
 def _load():
-    spec = importlib.util.spec_from_file_location("publish_default", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("publish_default")
 
 
 def test_publish_stamps_the_input_size_and_keeps_the_weights(tmp_path: Path) -> None:

@@ -2,19 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "real_recordings_figure.py"
+from script_module import load_script
 
 
 def _load():
-    spec = importlib.util.spec_from_file_location("real_recordings_figure", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("real_recordings_figure")
 
 
 def _write(folder: Path, rec: str, traj: float, lin: float, base: float) -> None:
