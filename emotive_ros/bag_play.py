@@ -196,6 +196,7 @@ def play_bag(
             summary.passes = passes
             if progress:
                 print(f"emotive-bag play: pass {passes} done", file=sys.stderr)
+        _wait_for_acks([*pubs.values(), *([clock_pub] if clock_pub is not None else [])])
     finally:
         summary.wall_s = time.monotonic() - t_wall0
         if own:
@@ -203,17 +204,39 @@ def play_bag(
     return summary
 
 
+#: how long the player waits, after its last message, for reliable subscribers to acknowledge all
+#: data (a reliable message still unacknowledged when the process exits is lost; best effort: none)
+ACK_TIMEOUT_S = 5.0
+
+
+def _wait_for_acks(pubs: list[Any]) -> None:
+    """Block until every publisher's data is acknowledged by its reliable readers, or `ACK_TIMEOUT_S`."""
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + ACK_TIMEOUT_S
+    for pub in pubs:
+        left = max(0.0, deadline - time.monotonic())
+        pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+
+
 def _subscribed(node: Any, pub: Any, opts: PlayOptions) -> bool:
-    """`pub` has `wait_for_count` subscribers (and one of them is `wait_for_node`, if given)."""
-    if pub.get_subscription_count() < opts.wait_for_count:
+    """`pub` has `wait_for_count` subscribers and, if `wait_for_node` is given, that node subscribes
+    and `pub` has matched it. The graph lists a subscription before the publisher's own match
+    completes, and a message sent in between is lost (volatile QoS): so `pub` must have matched as
+    many readers as the graph lists QoS-compatible subscriptions, the named node's among them."""
+    from rclpy.qos import QoSCompatibility, qos_check_compatible
+
+    matched = pub.get_subscription_count()
+    if matched < opts.wait_for_count:
         return False
     if opts.wait_for_node is None:
         return True
+    named, compatible = False, 0
     for info in node.get_subscriptions_info_by_topic(pub.topic_name):
         ns = info.node_namespace.rstrip("/")
-        if f"{ns}/{info.node_name}" == opts.wait_for_node:
-            return True
-    return False
+        named = named or f"{ns}/{info.node_name}" == opts.wait_for_node
+        compatible += qos_check_compatible(pub.qos_profile, info.qos_profile)[0] != QoSCompatibility.ERROR
+    return named and matched >= compatible
 
 
 def _clock_msg(t_ns: int) -> Any:

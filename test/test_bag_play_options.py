@@ -95,3 +95,37 @@ def test_play_waits_for_the_named_node_remaps_and_publishes_clock(ros_context: A
     assert len(got) == 1 and (got[0].height, got[0].width, got[0].encoding) == (2, 2, "32FC2")
     stamps = [m.clock.sec * 10**9 + m.clock.nanosec for m in clock]
     assert stamps == [10**18]  # the bag time of the message played
+
+
+def test_the_named_node_counts_only_once_the_publisher_has_matched_every_compatible_reader() -> None:
+    """`_subscribed`: the graph lists the named node's subscription before the publisher's own match
+    completes (a message sent then is lost); an incompatible (RELIABLE to a best-effort writer) reader
+    never matches and must not be waited for."""
+    from types import SimpleNamespace
+
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from emotive_ros.bag_play import PlayOptions, _subscribed
+
+    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+    def info(ns: str, name: str, qos: QoSProfile) -> SimpleNamespace:
+        return SimpleNamespace(node_namespace=ns, node_name=name, qos_profile=qos)
+
+    graph = [info("/", "decoy", reliable), info("/x", "listener", reliable)]
+    node = SimpleNamespace(get_subscriptions_info_by_topic=lambda topic: graph)
+    opts = PlayOptions(wait_for_node="/x/listener")
+
+    def pub(matched: int, qos: QoSProfile = reliable) -> SimpleNamespace:
+        return SimpleNamespace(topic_name="/t", qos_profile=qos, get_subscription_count=lambda: matched)
+
+    assert not _subscribed(node, pub(1), opts)  # the decoy matched, the listener only in the graph
+    assert _subscribed(node, pub(2), opts)
+    graph.append(info("/", "rqt", reliable))  # incompatible with a best-effort writer
+    graph[0] = info("/", "decoy", best_effort)
+    graph[1] = info("/x", "listener", best_effort)
+    assert _subscribed(node, pub(2, best_effort), opts)
+    assert not _subscribed(node, pub(1, best_effort), opts)
+    graph[1] = info("/y", "listener", best_effort)  # not the named node
+    assert not _subscribed(node, pub(2, best_effort), opts)
