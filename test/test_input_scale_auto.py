@@ -45,6 +45,9 @@ def test_training_size_sources_in_order() -> None:
     # a published checkpoint's stamp comes first, crops or not
     stamped = {"input_size": [96, 128], "train_size": [320, 480], "train_config": cfg_crop}
     assert training_input_size(stamped) == (96, 128)
+    for bad in ([96], [0, 128], "96x128", [96.5, None]):
+        with pytest.raises(ValueError, match="input_size"):
+            training_input_size({"input_size": bad})
     assert auto_input_scale((480, 640), None) == 1.0
 
 

@@ -46,7 +46,15 @@ def training_input_size(extra: dict | None) -> tuple[int, int] | None:
         return None
     stamped = extra.get(INPUT_SIZE_KEY)
     if stamped is not None:
-        return int(stamped[0]), int(stamped[1])
+        try:
+            h, w = (int(v) for v in stamped)
+        except (TypeError, ValueError):
+            h = w = 0
+        if h <= 0 or w <= 0:
+            raise ValueError(
+                f"checkpoint extra[{INPUT_SIZE_KEY!r}] = {stamped!r}: expected [H, W], positive ints"
+            )
+        return h, w
     data = (extra.get("train_config") or {}).get("data") or {}
     if (data.get("augment") or {}).get("crop"):
         return None  # crops of frames at the sensor's own pixel scale (its train_size is the crop)
