@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import hashlib
 import os
 import shutil
 import sys
@@ -17,7 +18,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_write", "partial_dir", "remove_stale_partials", "replace_path"]
+__all__ = ["atomic_write", "file_sha256", "partial_dir", "remove_stale_partials", "replace_path"]
 
 _RENAME_EXCHANGE = 2  # linux/fs.h
 
@@ -137,3 +138,12 @@ def atomic_write(path: str | os.PathLike[str], *, overwrite: bool = True) -> Ite
         elif tmp.exists():
             tmp.unlink()
         raise
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """SHA-256 (hex) of a file's bytes, read in 4 MiB blocks (what `sha256sum` prints)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(1 << 22):
+            h.update(block)
+    return h.hexdigest()

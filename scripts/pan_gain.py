@@ -42,22 +42,28 @@ def _mean_flow(model: Emotive, s: Sample) -> np.ndarray:
     return np.asarray(m.flow)[:, s.flow_valid].mean(axis=1)
 
 
-def generated_gains(model: Emotive, pan: float, sequences: int = 3) -> np.ndarray:
-    """Pan gains `[windows, 2 axes, 2 signs]` on two windows of one fresh 96 x 128 sequence per
-    condition."""
+def window_gains(model: Emotive, samples: list[Sample], pan: float) -> np.ndarray:
+    """Pan gains `[windows, 2 axes, 2 signs]`: each sample panned by `+-pan` px per window along x,
+    then y; the change of the mean flow along the pan's axis over the pan."""
     gains = []
+    for s in samples:
+        f0 = _mean_flow(model, s)
+        for axis in (0, 1):
+            for sign in (1.0, -1.0):
+                v = np.zeros(2)
+                v[axis] = sign * pan
+                f = _mean_flow(model, pan_sample(s, float(v[0]), float(v[1])))
+                gains.append((f[axis] - f0[axis]) / v[axis])
+    return np.asarray(gains).reshape(-1, 2, 2)
+
+
+def generated_gains(model: Emotive, pan: float, sequences: int = 3) -> np.ndarray:
+    """`window_gains` on two windows of one fresh 96 x 128 sequence per condition."""
+    samples = []
     for k, cond in enumerate(("day", "night", "fog")[:sequences]):
         seq = generate_sequence(SceneConfig(height=96, width=128), cond, 2, seed=SEED + k, name=f"pan_{cond}")
-        for i in range(len(seq)):
-            s = seq.sample(i)
-            f0 = _mean_flow(model, s)
-            for axis in (0, 1):
-                for sign in (1.0, -1.0):
-                    v = np.zeros(2)
-                    v[axis] = sign * pan
-                    f = _mean_flow(model, pan_sample(s, float(v[0]), float(v[1])))
-                    gains.append((f[axis] - f0[axis]) / v[axis])
-    return np.asarray(gains).reshape(-1, 2, 2)
+        samples += [seq.sample(i) for i in range(len(seq))]
+    return window_gains(model, samples, pan)
 
 
 def recording_row(model: Emotive, spec: str, pan: float, axis: int) -> str:

@@ -11,13 +11,12 @@ default.pt and its `sha256sum` line atomically. The weights are unchanged.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import sys
 from pathlib import Path
 
 import torch
 
-from emotive_core.io_utils import atomic_write
+from emotive_core.io_utils import atomic_write, file_sha256
 from emotive_core.model.inference import read_checkpoint
 from emotive_core.model.weights import DEFAULT_SHA256, DEFAULT_WEIGHTS, INPUT_SIZE_KEY
 from emotive_core.recordings.base import parse_sensor_size
@@ -25,22 +24,18 @@ from emotive_core.recordings.base import parse_sensor_size
 WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "emotive_core" / "weights"
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def publish(source: Path, input_size: tuple[int, int], out_dir: Path = WEIGHTS_DIR) -> Path:
     """Write `out_dir/default.pt` (+ `.sha256`) from `source`; returns the written checkpoint."""
     data = read_checkpoint(source)
     extra = dict(data.get("extra") or {})
     extra[INPUT_SIZE_KEY] = [int(input_size[0]), int(input_size[1])]
-    extra["published_from"] = _sha256(source)
+    extra["published_from"] = file_sha256(source)
     data["extra"] = extra
     out = out_dir / DEFAULT_WEIGHTS
     with atomic_write(out) as tmp:
         torch.save(data, tmp)
     with atomic_write(out_dir / DEFAULT_SHA256) as tmp:
-        tmp.write_text(f"{_sha256(out)}  {DEFAULT_WEIGHTS}\n")
+        tmp.write_text(f"{file_sha256(out)}  {DEFAULT_WEIGHTS}\n")
     read_checkpoint(out)  # the written file reads back, against its new sha256 line
     return out
 

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from script_module import load_script
 
-from emotive_core.data.loader import pan_sample
 from emotive_core.data.sample import Sample
 from emotive_core.data.synthetic import SceneConfig, generate_sequence
 from emotive_core.metrics import mid_valid_mask
@@ -45,26 +45,12 @@ def unseen() -> list[Sample]:
     return out
 
 
-def _mean_flow(model: Emotive, s: Sample) -> np.ndarray:
-    """Mean predicted flow (px) over the labelled pixels, [2]."""
-    m = model.predict(s.events_prev, s.events_curr, s.sensor_size, s.t_start_us, s.window_us)
-    return np.asarray(m.flow)[:, s.flow_valid].mean(axis=1)
-
-
 def test_the_default_follows_a_pan_added_to_the_events_on_both_axes(
     model: Emotive, unseen: list[Sample]
 ) -> None:
-    """`scripts/pan_gain.py`'s generated check (same windows): each event moved by `v tau` (8 px per
-    window, both signs), the mean flow must move by most of `v` along x and along y (gain 1 = all)."""
-    pan, gains = 8.0, []
-    for s in unseen:
-        f0 = _mean_flow(model, s)
-        for axis in (0, 1):
-            for sign in (1.0, -1.0):
-                v = [0.0, 0.0]
-                v[axis] = sign * pan
-                gains.append((_mean_flow(model, pan_sample(s, v[0], v[1]))[axis] - f0[axis]) / v[axis])
-    g = np.asarray(gains).reshape(-1, 2, 2)
+    """`scripts/pan_gain.py`'s check on these windows: each event moved by `v tau` (8 px per window,
+    both signs), the mean flow must move by most of `v` along x and along y (gain 1 = all)."""
+    g = load_script("pan_gain").window_gains(model, unseen, 8.0)
     gx, gy = float(g[:, 0].mean()), float(g[:, 1].mean())
     # measured 0.77 / 0.99, every window > 0.15; the previous default 0.01 / 0.09 (scripts/pan_gain.py)
     assert gx > 0.6 and gy > 0.6 and g.min() > 0.0, (gx, gy, float(g.min()))
@@ -110,30 +96,29 @@ def test_the_label_free_score_agrees_with_the_labels_on_generated_windows(
     assert med_lin > 1.2 and med_traj > 1.2, (med_lin, med_traj)  # measured 1.42 and 1.42
 
 
+def _median_fwl(model: Emotive, path: Path, size: tuple[int, int] | None) -> tuple[int, float, float]:
+    """(windows, median blurred FWL trajectory warp, linear warp) of a recording's 100 ms windows."""
+    from emotive_core.unsupervised.score import score_window
+    from emotive_core.unsupervised.windows import WINDOW_US, load_events, window_starts
+
+    events, size = load_events(path, size)
+    t0s = window_starts(int(events["t"][0]) + WINDOW_US, int(events["t"][-1]), WINDOW_US)
+    fwl = [score_window(model, events, size, t0, baseline=False).fwl for t0 in t0s]
+    traj = float(np.median([f["model_trajectory"].blurred for f in fwl]))
+    return len(t0s), traj, float(np.median([f["model_linear"].blurred for f in fwl]))
+
+
 def test_the_default_sharpens_a_fast_720p_recording(model: Emotive, real_data: Path) -> None:
     """evk4_rect (720 x 1280, fast motion; docs/unlabelled.md): blurred FWL 1.486 trajectory / 1.481
     linear, median of 9 windows (zero flow 1): a stale or broken default, or a change in the recording
     path (reader, windows, input scale), fails here."""
-    from emotive_core.unsupervised.score import score_window
-    from emotive_core.unsupervised.windows import WINDOW_US, load_events, window_starts
-
-    events, size = load_events(real_data / "evk4_rect" / "rect_fast_cut_cd.dat", None)
-    t0s = window_starts(int(events["t"][0]) + WINDOW_US, int(events["t"][-1]), WINDOW_US)
-    fwl = [score_window(model, events, size, t0, baseline=False).fwl for t0 in t0s]
-    traj = np.median([f["model_trajectory"].blurred for f in fwl])
-    lin = np.median([f["model_linear"].blurred for f in fwl])
-    assert len(t0s) == 9 and traj > 1.35 and lin > 1.35, (len(t0s), traj, lin)
+    n, traj, lin = _median_fwl(model, real_data / "evk4_rect" / "rect_fast_cut_cd.dat", None)
+    assert n == 9 and traj > 1.35 and lin > 1.35, (n, traj, lin)
 
 
 def test_the_default_sharpens_a_tilting_real_camera(model: Emotive, real_data: Path) -> None:
     """evbench seq 3 (a DAVIS240 tilting past a scene; docs/unlabelled.md): 1.230 (trajectory warp,
     median of 10 windows); the previous default, which did not read motion, scored 1.012 (zero flow
     1, the global translation 1.294)."""
-    from emotive_core.unsupervised.score import score_window
-    from emotive_core.unsupervised.windows import WINDOW_US, load_events, window_starts
-
-    events, size = load_events(real_data / "evbench" / "seq_0003_e.mat", (180, 240))
-    t0s = window_starts(int(events["t"][0]) + WINDOW_US, int(events["t"][-1]), WINDOW_US)
-    fwl = [score_window(model, events, size, t0, baseline=False).fwl for t0 in t0s]
-    traj = np.median([f["model_trajectory"].blurred for f in fwl])
-    assert len(t0s) == 10 and traj > 1.15, (len(t0s), traj)
+    n, traj, _ = _median_fwl(model, real_data / "evbench" / "seq_0003_e.mat", (180, 240))
+    assert n == 10 and traj > 1.15, (n, traj)

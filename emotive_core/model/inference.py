@@ -20,7 +20,7 @@ from torch import Tensor
 
 from emotive_core import __version__
 from emotive_core.errors import EmotiveError
-from emotive_core.io_utils import atomic_write
+from emotive_core.io_utils import atomic_write, file_sha256
 from emotive_core.model.config import ConfigError, ModelConfig, load_config
 from emotive_core.model.emotive import EmotiveNet, EmotiveOutput
 from emotive_core.model.inputs import ModelInputs, collate, prepare_inputs
@@ -228,13 +228,10 @@ def _check_file_integrity(path: Path) -> None:
 
     want = shipped_sha256(path)
     if want is not None:
-        h = hashlib.sha256()
-        with open(path, "rb") as f:
-            while block := f.read(1 << 22):
-                h.update(block)
-        if h.hexdigest() != want:
+        got = file_sha256(path)
+        if got != want:
             raise CheckpointError(
-                f"checkpoint {path}: SHA-256 {h.hexdigest()} is not the shipped {want} (corrupted install)"
+                f"checkpoint {path}: SHA-256 {got} is not the shipped {want} (corrupted install)"
             )
     if not zipfile.is_zipfile(path):
         return  # legacy (non-zip) torch files carry no checksums; torch.load judges them
