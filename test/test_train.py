@@ -20,6 +20,7 @@ from emotive_core.data.loader import (
     LoaderError,
     ResumableSampler,
     SampleDataset,
+    augment_sample,
     collate_items,
     crop_sample,
     flip_sample,
@@ -357,6 +358,33 @@ def test_pan_moves_each_event_by_its_time_and_adds_the_pan_to_the_labels(samples
         shifts.append(d[:, 0, 0])
     shifts = np.array(shifts)
     assert (np.abs(shifts) <= 4.0 + 1e-5).all() and shifts.std(axis=0).min() > 0.5
+
+
+def test_a_pan_on_part_of_the_samples_can_drop_their_motion_in_depth_label(samples):
+    s = samples[0]
+    assert s.mid_valid is not None and s.mid_valid.any()
+    aug = AugmentConfig(pan=4.0, pan_probability=0.5, pan_drops_mid=True)
+    panned = 0
+    for seed in range(40):
+        a = augment_sample(s, aug, np.random.default_rng(seed))
+        if np.array_equal(a.flow, s.flow):  # not panned: labels as they were
+            np.testing.assert_array_equal(a.mid_valid, s.mid_valid)
+            np.testing.assert_array_equal(a.events_curr, s.events_curr)
+        else:  # panned: one global shift, and no M label (the curve's M is no longer the label's)
+            d = a.flow - s.flow
+            assert np.allclose(d, d[:, :1, :1], atol=1e-5)
+            assert not a.mid_valid.any()
+            panned += 1
+    assert 8 <= panned <= 32, panned  # binomial(40, 0.5): outside [8, 32] with p < 1e-4
+    # the default keeps the label on panned samples, and pans every one
+    for seed in range(5):
+        a = augment_sample(s, AugmentConfig(pan=4.0), np.random.default_rng(seed))
+        assert not np.array_equal(a.flow, s.flow)
+        np.testing.assert_array_equal(a.mid_valid, s.mid_valid)
+    with pytest.raises(LoaderError, match="pan_probability"):
+        AugmentConfig(pan=4.0, pan_probability=1.5)
+    with pytest.raises(LoaderError, match="pan_drops_mid"):
+        AugmentConfig(pan=4.0, pan_drops_mid="yes")  # type: ignore[arg-type]
 
 
 def test_dataset_items_are_deterministic_per_epoch_and_collate(samples):

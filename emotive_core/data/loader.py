@@ -62,13 +62,18 @@ class AugmentConfig:
     crop); `hflip` / `vflip`: probability of a left-right / up-down flip; `pan`: the largest image
     velocity (px per window, each axis) of a random global pan added to every sample (`pan_sample`;
     0 = none): with it, where a pixel is no longer tells how it moves, so the flow must be read from
-    the events (the first defaults learnt a scene prior and ignored a 15 px pan of real events)."""
+    the events (the first defaults learnt a scene prior and ignored a 15 px pan of real events);
+    `pan_probability`: the share of samples that get a pan (1 = every one); `pan_drops_mid`: mark a
+    panned sample's motion-in-depth label invalid (Algorithm 1 reads M from the trajectory's speed
+    ratio, which a pan changes, while `pan_sample` keeps the label; docs/design-choices.md)."""
 
     crop: tuple[int, int] | None = None
     crop_min_events: int = 0
     hflip: float = 0.0
     vflip: float = 0.0
     pan: float = 0.0
+    pan_probability: float = 1.0
+    pan_drops_mid: bool = False
 
     def __post_init__(self) -> None:
         if self.crop is not None:
@@ -79,7 +84,7 @@ class AugmentConfig:
         if int(self.crop_min_events) < 0:
             raise LoaderError(f"augment.crop_min_events must be >= 0, got {self.crop_min_events}")
         self.crop_min_events = int(self.crop_min_events)
-        for name in ("hflip", "vflip"):
+        for name in ("hflip", "vflip", "pan_probability"):
             p = float(getattr(self, name))
             if not 0.0 <= p <= 1.0:
                 raise LoaderError(f"augment.{name} is a probability in [0, 1], got {p}")
@@ -87,6 +92,8 @@ class AugmentConfig:
         self.pan = float(self.pan)
         if not (np.isfinite(self.pan) and self.pan >= 0.0):
             raise LoaderError(f"augment.pan must be a finite speed >= 0 px per window, got {self.pan}")
+        if not isinstance(self.pan_drops_mid, bool):
+            raise LoaderError(f"augment.pan_drops_mid must be true or false, got {self.pan_drops_mid!r}")
 
     @property
     def active(self) -> bool:
@@ -280,9 +287,12 @@ def pan_sample(sample: Sample, vx: float, vy: float) -> Sample:
 def augment_sample(sample: Sample, aug: AugmentConfig, rng: np.random.Generator) -> Sample:
     """Random global pan (on the whole frame, so that a crop sees events come in from outside it),
     then a random crop (uniform offset), then random flips, drawn from `rng`."""
-    if aug.pan > 0:
+    # a draw only when some samples stay unpanned, so that `pan_probability: 1` keeps the old stream
+    if aug.pan > 0 and (aug.pan_probability >= 1.0 or rng.random() < aug.pan_probability):
         vx, vy = rng.uniform(-aug.pan, aug.pan, size=2)
         sample = pan_sample(sample, float(vx), float(vy))
+        if aug.pan_drops_mid and sample.mid_valid is not None:
+            sample = dataclasses.replace(sample, mid_valid=np.zeros_like(sample.mid_valid))
     if aug.crop is not None:
         H, W = (int(v) for v in sample.sensor_size)
         ch, cw = aug.crop
