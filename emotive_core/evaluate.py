@@ -371,7 +371,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _main_unlabelled(args: argparse.Namespace) -> int:
     """`--unlabelled`: label-free scores of one checkpoint (default: the embedded model)."""
     from emotive_core.model.inference import Emotive, default_checkpoint
-    from emotive_core.unsupervised.adapt import parse_sensor_size
+    from emotive_core.recordings.base import parse_sensor_size
     from emotive_core.unsupervised.report import evaluate_unlabelled, summary_lines
 
     try:
@@ -385,8 +385,9 @@ def _main_unlabelled(args: argparse.Namespace) -> int:
         if not sep:
             name, path = Path(spec).stem, spec
         model = Emotive.from_checkpoint(path, device=args.device, precision=args.precision)
+        size = parse_sensor_size(args.sensor_size) if args.sensor_size else None
         report = evaluate_unlabelled(model, name, args.unlabelled, args.out, input_scale=args.input_scale,
-                                     sensor_size=parse_sensor_size(args.sensor_size),
+                                     sensor_size=size,
                                      progress=not args.no_progress)
     except EmotiveError as exc:
         print(f"emotive-eval: error: {exc}", file=sys.stderr)

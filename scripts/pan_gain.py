@@ -27,7 +27,7 @@ from emotive_core.data.sample import Sample
 from emotive_core.data.synthetic import SceneConfig, generate_sequence
 from emotive_core.model.inference import Emotive
 from emotive_core.model.weights import longer_side_input_scale
-from emotive_core.recordings.base import parse_sensor_size
+from emotive_core.recordings.base import split_recording_spec
 from emotive_core.unsupervised.baseline import global_translation
 from emotive_core.unsupervised.warp import event_coordinates
 from emotive_core.unsupervised.windows import WINDOW_US, load_events, window_events, window_starts
@@ -69,8 +69,8 @@ def generated_gains(model: Emotive, pan: float, sequences: int = 3) -> np.ndarra
 def recording_row(model: Emotive, spec: str, pan: float, axis: int) -> str:
     """Median flow change at the event pixels and the global translation's, for a pan along +x
     (axis 0) or +y (axis 1)."""
-    path, _, size_text = spec.partition(":")
-    events, size = load_events(path, parse_sensor_size(size_text) if size_text else None)
+    path, given = split_recording_spec(spec)
+    events, size = load_events(path, given)
     scale = longer_side_input_scale(size)
     t = events["t"]
     v = (pan, 0.0) if axis == 0 else (0.0, pan)

@@ -25,7 +25,7 @@ import numpy as np
 
 from emotive_core.data.carla import CarlaEvent3D
 from emotive_core.model.weights import longer_side_input_scale
-from emotive_core.recordings.base import parse_sensor_size
+from emotive_core.recordings.base import split_recording_spec
 from emotive_core.unsupervised.windows import load_events
 
 N_A = 6  # sub-blocks (the paper's N_a)
@@ -83,10 +83,8 @@ def dataset_row(root: str, split: str, samples: int) -> str:
 
 
 def recording_row(spec: str, windows: int) -> str:
-    path, _, size_text = spec.partition(":")
-    if size_text and not size_text.replace("x", "").isdigit():  # a ':' in the path itself
-        path, size_text = spec, ""
-    events, size = load_events(path, parse_sensor_size(size_text) if size_text else None)
+    path, given = split_recording_spec(spec)
+    events, size = load_events(path, given)
     scale = longer_side_input_scale(size)
     t = events["t"].astype(np.int64)
     x = (events["x"] * scale).astype(np.int64) // CELL

@@ -21,6 +21,7 @@ from emotive_core.recordings import (
     open_recording,
     parse_sensor_size,
     read_events,
+    split_recording_spec,
 )
 
 
@@ -396,6 +397,11 @@ def test_missing_sensor_size(tmp_path):
     for text in ("640", "0x4", "axb"):
         with pytest.raises(RecordingFormatError, match="HEIGHTxWIDTH"):
             parse_sensor_size(text)
+    assert split_recording_spec("seq.mat:180x240") == ("seq.mat", (180, 240))
+    assert split_recording_spec("/data/cam:2/seq.es") == ("/data/cam:2/seq.es", None)
+    assert split_recording_spec("rec.npz") == ("rec.npz", None)
+    with pytest.raises(RecordingFormatError, match="HEIGHTxWIDTH"):
+        split_recording_spec("seq.mat:0x240")
 
 
 # ------------------------------------------------------------------ emotive-bag

@@ -9,6 +9,7 @@ from scipy import ndimage
 
 from emotive_core.events import EVENT_DTYPE
 from emotive_core.model.emotive import EmotiveOutput
+from emotive_core.recordings import MissingSensorSizeError
 from emotive_core.nurbs import clamped_knot_vector, uniform_interior_knots
 from emotive_core.unsupervised.baseline import global_translation, translation_flow
 from emotive_core.unsupervised.fwl import flow_warp_loss
@@ -256,6 +257,11 @@ def test_train_mixes_the_unlabelled_loss_into_the_supervised_one(tmp_path) -> No
     samples = [seq.sample(i) for i in range(2)]
     rec = tmp_path / "rec.npz"
     _write_recording(rec, seconds=0.5)
+    sizeless = tmp_path / "rec.npy"  # the same events in a file that holds no sensor size
+    ev = np.empty(len(np.load(rec)["t"]), EVENT_DTYPE)
+    for k in ("x", "y", "t", "p"):
+        ev[k] = np.load(rec)[k]
+    np.save(sizeless, ev)
     tiny = {
         "variant": "emotive",
         "kymo_bins": 24,
@@ -280,7 +286,10 @@ def test_train_mixes_the_unlabelled_loss_into_the_supervised_one(tmp_path) -> No
             "run": {"seed": 0, "log_every": 1},
         }
     )
-    res = train(cfg, tmp_path / "run", train_set=samples, progress=False, unlabelled=[str(rec)])
+    with pytest.raises(MissingSensorSizeError, match="FILE:HxW"):
+        train(cfg, tmp_path / "run", train_set=samples, progress=False, unlabelled=[str(sizeless)])
+    res = train(cfg, tmp_path / "run", train_set=samples, progress=False,
+                unlabelled=[str(rec), f"{sizeless}:48x64"])
     assert res.step == 2
     import csv
 

@@ -15,6 +15,7 @@ from emotive_core.recordings.base import (
     TruncatedRecordingError,
     UnknownFormatError,
     parse_sensor_size,
+    split_recording_spec,
 )
 from emotive_core.recordings.registry import FORMATS, detect_format, open_recording, read_events
 
@@ -29,5 +30,6 @@ __all__ = [
     "detect_format",
     "open_recording",
     "parse_sensor_size",
+    "split_recording_spec",
     "read_events",
 ]

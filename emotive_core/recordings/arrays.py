@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from emotive_core.recordings.base import (
+    SIZE_HINT,
     MissingSensorSizeError,
     Recording,
     RecordingFormatError,
@@ -52,7 +53,7 @@ def _size(
     if given is not None:
         return given
     if found is None:
-        raise MissingSensorSizeError(f"{path}: {what} holds no sensor size; give --sensor-size HxW")
+        raise MissingSensorSizeError(f"{path}: {what} holds no sensor size; {SIZE_HINT}")
     return found
 
 

@@ -26,7 +26,9 @@ __all__ = [
     "TruncatedRecordingError",
     "UnknownFormatError",
     "build_chunk",
+    "SIZE_HINT",
     "parse_sensor_size",
+    "split_recording_spec",
     "rechunk",
 ]
 
@@ -53,12 +55,26 @@ class MissingSensorSizeError(RecordingError):
     """A format with no sensor size in the file, and none given (`--sensor-size HxW`)."""
 
 
+#: how a command line gives the size a file lacks (the end of every `MissingSensorSizeError`)
+SIZE_HINT = "give --sensor-size HxW (FILE:HxW where a command takes several recordings)"
+
+
 def parse_sensor_size(text: str) -> tuple[int, int]:
     """`"HxW"` (e.g. `480x640`) -> (height, width), both positive."""
     m = re.fullmatch(r"\s*(\d+)\s*[xX,]\s*(\d+)\s*", text)
     if not m or int(m.group(1)) <= 0 or int(m.group(2)) <= 0:
         raise RecordingFormatError(f"sensor size {text!r}: expected HEIGHTxWIDTH, e.g. 480x640")
     return int(m.group(1)), int(m.group(2))
+
+
+def split_recording_spec(spec: str) -> tuple[str, tuple[int, int] | None]:
+    """`"FILE[:HxW]"` -> (FILE, its sensor size or None): the form of command lines that take several
+    recordings, some of a format without a size in the file (`.mat`, text). A `:` followed by anything
+    but `HxW` stays part of the path."""
+    path, sep, size_text = spec.rpartition(":")
+    if sep and re.fullmatch(r"\s*\d+\s*[xX]\s*\d+\s*", size_text):
+        return path, parse_sensor_size(size_text)
+    return spec, None
 
 
 def check_size(sensor_size: object, what: str) -> tuple[int, int]:

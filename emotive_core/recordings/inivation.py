@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from emotive_core.recordings.base import (
+    SIZE_HINT,
     MissingSensorSizeError,
     Recording,
     RecordingFormatError,
@@ -53,7 +54,7 @@ class Aedat4Recording(Recording):
         size = (int(res[1]), int(res[0])) if res is not None else None
         if size is None and sensor_size is None:
             raise MissingSensorSizeError(
-                f"{path}: the AEDAT 4 stream has no resolution; give --sensor-size HxW"
+                f"{path}: the AEDAT 4 stream has no resolution; {SIZE_HINT}"
             )
         # not both None: the MissingSensorSizeError above
         super().__init__(path, sensor_size or size)  # type: ignore[arg-type]
@@ -101,7 +102,7 @@ class Aedat2Recording(Recording):
         size = (180, 240) if any("davis240" in line.lower() for line in lines) else None
         if size is None and sensor_size is None:
             raise MissingSensorSizeError(
-                f"{path}: the AEDAT 2 header names no known sensor; give --sensor-size HxW"
+                f"{path}: the AEDAT 2 header names no known sensor; {SIZE_HINT}"
             )
         # not both None: the MissingSensorSizeError above
         super().__init__(path, sensor_size or size)  # type: ignore[arg-type]

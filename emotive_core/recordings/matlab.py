@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from emotive_core.recordings.arrays import columns_chunk
-from emotive_core.recordings.base import MissingSensorSizeError, Recording, RecordingFormatError
+from emotive_core.recordings.base import SIZE_HINT, MissingSensorSizeError, Recording, RecordingFormatError
 
 __all__ = ["MatRecording", "mat_columns"]
 
@@ -71,7 +71,7 @@ class MatRecording(Recording):
         path = Path(path)
         if sensor_size is None:
             raise MissingSensorSizeError(
-                f"{path}: .mat event files hold no sensor size; give --sensor-size HxW"
+                f"{path}: .mat event files hold no sensor size; {SIZE_HINT}"
             )
         self._cols, self.source = mat_columns(path)
         super().__init__(path, sensor_size)

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from emotive_core.recordings.base import (
+    SIZE_HINT,
     MissingSensorSizeError,
     Recording,
     RecordingFormatError,
@@ -112,7 +113,7 @@ class RawRecording(Recording):
         if size is None:
             raise MissingSensorSizeError(
                 f"{path}: the RAW header has no '% format ...;height=;width=' nor '% geometry'; "
-                "give --sensor-size HxW"
+                f"{SIZE_HINT}"
             )
         self.format = f"prophesee-raw-{self.version.replace('.', '')}"
         super().__init__(path, sensor_size or size)
@@ -200,7 +201,7 @@ class DatRecording(Recording):
         size = (int(info["height"]), int(info["width"])) if "height" in info and "width" in info else None
         if size is None and sensor_size is None:
             raise MissingSensorSizeError(
-                f"{path}: the DAT header has no '% Height' / '% Width'; give --sensor-size HxW"
+                f"{path}: the DAT header has no '% Height' / '% Width'; {SIZE_HINT}"
             )
         # not both None: the MissingSensorSizeError above
         super().__init__(path, sensor_size or size)  # type: ignore[arg-type]

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from emotive_core.recordings.base import (
+    SIZE_HINT,
     MissingSensorSizeError,
     Recording,
     RecordingFormatError,
@@ -35,7 +36,7 @@ class TextRecording(Recording):
     def __init__(self, path: str | os.PathLike[str], sensor_size: tuple[int, int] | None = None) -> None:
         if sensor_size is None:
             raise MissingSensorSizeError(
-                f"{path}: text event files hold no sensor size; give --sensor-size HxW"
+                f"{path}: text event files hold no sensor size; {SIZE_HINT}"
             )
         super().__init__(Path(path), sensor_size)
 

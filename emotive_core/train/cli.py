@@ -36,8 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (overrides run.threads)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config value (YAML), e.g. --set model.variant=uniform (repeatable)")
-    p.add_argument("--unlabelled", nargs="+", default=None, metavar="REC",
-                   help="recordings without labels: add their self-supervised contrast-maximisation loss")
+    p.add_argument("--unlabelled", nargs="+", default=None, metavar="REC[:HxW]",
+                   help="recordings without labels: add their self-supervised contrast-maximisation loss "
+                        "(`:HxW` gives the sensor size of a file that holds none, e.g. seq.mat:180x240)")
     p.add_argument("--unlabelled-share", type=float, default=1.0,
                    help="that loss's gradient, rescaled to SHARE x the supervised gradient's norm each step, "
                         "is added to it (gradient balancing; default 1)")

@@ -146,9 +146,11 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
     val_idx = val_subset(val_set, cfg.data.val_samples) if val_set is not None else []
     unl = None
     if unlabelled:
+        from emotive_core.recordings.base import split_recording_spec
         from emotive_core.unsupervised.training import WindowSampler, open_recording, self_supervised_loss
 
-        unl = WindowSampler([open_recording(p, hold_back=False) for p in unlabelled], seed + env.rank)
+        specs = [split_recording_spec(spec) for spec in unlabelled]
+        unl = WindowSampler([open_recording(p, size, hold_back=False) for p, size in specs], seed + env.rank)
 
     # ---- model, optimiser (same seed on every rank; DDP also broadcasts rank 0's parameters)
     from emotive_core.model.emotive import EmotiveNet

@@ -27,6 +27,7 @@ from emotive_core.errors import EmotiveError
 from emotive_core.io_utils import atomic_write
 from emotive_core.model.inference import Emotive, load_checkpoint, save_checkpoint
 from emotive_core.model.weights import AUTO_INPUT_SIDE_PX
+from emotive_core.recordings.base import parse_sensor_size
 from emotive_core.unsupervised.score import WindowScore, score_window
 from emotive_core.unsupervised.training import (
     AUGMENT_PROBABILITY,
@@ -260,16 +261,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def parse_sensor_size(text: str | None) -> tuple[int, int] | None:
-    """`"HxW"` -> `(H, W)`; None stays None."""
-    if text is None:
-        return None
-    h, sep, w = text.lower().partition("x")
-    if not sep or not h.isdigit() or not w.isdigit():
-        raise AdaptError(f"--sensor-size {text!r}: expected HxW, e.g. 480x640")
-    return int(h), int(w)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.threads:
@@ -283,7 +274,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.steps,
             args.lr,
             args.seed,
-            parse_sensor_size(args.sensor_size),
+            parse_sensor_size(args.sensor_size) if args.sensor_size else None,
             progress=not args.no_progress,
             augment=args.augment,
             input_scale=args.input_scale,
