@@ -319,12 +319,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a baseline to evaluate beside them: zero = flow 0, M = 1 (repeatable)")
     p.add_argument("--data", default=None, help="dataset root in the CarlaEvent3D layout (required without "
                    "--unlabelled)")
-    p.add_argument("--unlabelled", nargs="+", default=None, metavar="REC",
-                   help="score on recordings without labels (flow-warp loss in 100 ms windows) instead")
+    p.add_argument("--unlabelled", nargs="+", default=None, metavar="REC[:HxW]",
+                   help="score on recordings without labels (flow-warp loss in 100 ms windows) instead; "
+                        ":HxW gives the sensor size of a file that holds none")
     p.add_argument("--input-scale", type=float, default=None,
                    help=f"--unlabelled: network input scale (default: longer side <= {AUTO_INPUT_SIDE_PX}px)")
     p.add_argument("--sensor-size", default=None, metavar="HxW",
-                   help="--unlabelled: sensor size for files without one")
+                   help="--unlabelled: sensor size for files without one (REC:HxW sets it per file)")
     p.add_argument("--split", default="test", help="train, val or test (default test)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--iterations", "--iters", dest="iters", type=int, default=0,

@@ -9,8 +9,8 @@ from scipy import ndimage
 
 from emotive_core.events import EVENT_DTYPE
 from emotive_core.model.emotive import EmotiveOutput
-from emotive_core.recordings import MissingSensorSizeError
 from emotive_core.nurbs import clamped_knot_vector, uniform_interior_knots
+from emotive_core.recordings import MissingSensorSizeError
 from emotive_core.unsupervised.baseline import global_translation, translation_flow
 from emotive_core.unsupervised.fwl import flow_warp_loss
 from emotive_core.unsupervised.iwe import gaussian_blur, image_of_warped_events
@@ -135,6 +135,17 @@ def _write_recording(path, seconds: float = 1.0, v_px_s: tuple[float, float] = (
     np.savez(path, x=ev["x"], y=ev["y"], t=ev["t"], p=ev["p"], sensor_size=np.array([48, 64]))
 
 
+def _sizeless_copy(rec):
+    """The events of the npz recording `rec` in an .npy file beside it, which holds no sensor size."""
+    data = np.load(rec)
+    ev = np.empty(len(data["t"]), EVENT_DTYPE)
+    for k in ("x", "y", "t", "p"):
+        ev[k] = data[k]
+    out = rec.with_name(rec.stem + "_sizeless.npy")
+    np.save(out, ev)
+    return out
+
+
 def test_adapt_writes_a_checkpoint_that_loads_like_any_other(tmp_path) -> None:
     from tiny_model import TINY
 
@@ -245,6 +256,13 @@ def test_eval_unlabelled_writes_the_report_and_pictures(tmp_path) -> None:
         "rec_fwl.png",
     }
     assert "global translation" in (out / "unlabelled.md").read_text()
+    # a file without a sensor size takes it from REC:HxW, and scores as the same events with one
+    out2 = tmp_path / "eval2"
+    recs = [str(rec), f"{_sizeless_copy(rec)}:48x64"]
+    argv = ["--unlabelled", *recs, "--checkpoint", str(ckpt), "--out", str(out2), "--no-progress"]
+    assert eval_main(argv) == 0
+    both = json.loads((out2 / "unlabelled.json").read_text())["recordings"]
+    assert both["rec_sizeless"]["windows"] == both["rec"]["windows"] == r["windows"]
 
 
 def test_train_mixes_the_unlabelled_loss_into_the_supervised_one(tmp_path) -> None:
@@ -257,11 +275,7 @@ def test_train_mixes_the_unlabelled_loss_into_the_supervised_one(tmp_path) -> No
     samples = [seq.sample(i) for i in range(2)]
     rec = tmp_path / "rec.npz"
     _write_recording(rec, seconds=0.5)
-    sizeless = tmp_path / "rec.npy"  # the same events in a file that holds no sensor size
-    ev = np.empty(len(np.load(rec)["t"]), EVENT_DTYPE)
-    for k in ("x", "y", "t", "p"):
-        ev[k] = np.load(rec)[k]
-    np.save(sizeless, ev)
+    sizeless = _sizeless_copy(rec)
     tiny = {
         "variant": "emotive",
         "kymo_bins": 24,

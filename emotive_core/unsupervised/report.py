@@ -116,7 +116,9 @@ def evaluate_unlabelled(
     sensor_size: tuple[int, int] | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Score `model` on every recording of `paths` and write the report into `out_dir`."""
+    """Score `model` on every recording of `paths` (`FILE[:HxW]`; the size is for a file that holds
+    none, `sensor_size` the fallback) and write the report into `out_dir`."""
+    from emotive_core.recordings.base import split_recording_spec
     from emotive_core.unsupervised.pictures import save_fwl_over_time, save_iwe_panel
 
     out = Path(out_dir)
@@ -127,9 +129,10 @@ def evaluate_unlabelled(
         "input_scale": input_scale or "auto",
         "recordings": {},
     }
-    for path in paths:
+    for spec in paths:
+        path, given = split_recording_spec(str(spec))
         name = Path(path).stem
-        result, middle = score_recording(model, path, window_us, input_scale, sensor_size, progress)
+        result, middle = score_recording(model, path, window_us, input_scale, given or sensor_size, progress)
         report["recordings"][name] = result
         if middle is not None:
             save_iwe_panel(
