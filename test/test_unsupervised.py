@@ -121,6 +121,28 @@ def test_cmax_loss_gradient_points_towards_the_true_motion() -> None:
     assert float(at_zero) == pytest.approx(1.0) and float(at_true) < 0.5
 
 
+def test_the_linear_warp_alone_trains_the_flow_and_leaves_the_curve_to_the_labels() -> None:
+    """`warps=("linear",)` (`emotive-train --unlabelled-warp linear`): the focus term's gradient reaches
+    the flow `T(1)` only, never the interior control points that shape the curve and so M."""
+    import dataclasses
+
+    from emotive_core.unsupervised.loss import focus_ratio
+
+    xy, tau = _moving_dots()
+    grads = {}
+    for warps in (("linear",), ("trajectory", "linear")):
+        out = _linear_output(V, torch.tensor(0.7))
+        ctrl = out.control_points.detach().clone().requires_grad_(True)
+        out = dataclasses.replace(out, control_points=ctrl, flow=ctrl[:, -1])
+        focus_ratio(xy, tau, out, 0, warps=warps).backward()
+        grads[warps] = ctrl.grad.abs().flatten(2).sum(-1)[0]  # [N_c, 2]
+    linear, both = grads[("linear",)], grads[("trajectory", "linear")]
+    assert float(linear[:-1].sum()) == 0.0 and float(linear[-1].sum()) > 0.0
+    assert float(both[1:-1].sum()) > 0.0  # the trajectory warp moves the interior points too
+    with pytest.raises(ValueError, match="warps"):
+        focus_ratio(xy, tau, out, 0, warps=("bent",))
+
+
 def _write_recording(path, seconds: float = 1.0, v_px_s: tuple[float, float] = (40.0, 20.0)) -> None:
     """An npz recording of dots translating at `v_px_s` on a 48 x 64 sensor."""
     g = np.random.default_rng(0)
@@ -302,8 +324,13 @@ def test_train_mixes_the_unlabelled_loss_into_the_supervised_one(tmp_path) -> No
     )
     with pytest.raises(MissingSensorSizeError, match="FILE:HxW"):
         train(cfg, tmp_path / "run", train_set=samples, progress=False, unlabelled=[str(sizeless)])
+    from emotive_core.train.config import TrainError
+
+    with pytest.raises(TrainError, match="--unlabelled-warp"):
+        train(cfg, tmp_path / "run", train_set=samples, progress=False, unlabelled=[str(rec)],
+              unlabelled_warps=["bent"])
     res = train(cfg, tmp_path / "run", train_set=samples, progress=False,
-                unlabelled=[str(rec), f"{sizeless}:48x64"])
+                unlabelled=[str(rec), f"{sizeless}:48x64"], unlabelled_warps=["linear"])
     assert res.step == 2
     import csv
 

@@ -42,6 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--unlabelled-share", type=float, default=1.0,
                    help="that loss's gradient, rescaled to SHARE x the supervised gradient's norm each step, "
                         "is added to it (gradient balancing; default 1)")
+    p.add_argument("--unlabelled-warp", nargs="+", default=None, choices=("trajectory", "linear"),
+                   help="the warps that loss sharpens: along each pixel's trajectory and / or linearly by "
+                        "the flow (default both; `linear` leaves the curve's shape, hence M, to the labels)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     return p
 
@@ -58,7 +61,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = dataclasses.replace(cfg, run=run)
         res = train(cfg, args.out, data_root=args.data, resume=args.resume, max_minutes=args.max_minutes,
                     steps=args.steps, stop_at=args.stop_at, device=args.device, progress=not args.no_progress,
-                    unlabelled=args.unlabelled, unlabelled_share=args.unlabelled_share, init=args.init)
+                    unlabelled=args.unlabelled, unlabelled_share=args.unlabelled_share, init=args.init,
+                    unlabelled_warps=args.unlabelled_warp)
     except EmotiveError as exc:
         print(f"emotive-train: error: {exc}", file=sys.stderr)
         return 2

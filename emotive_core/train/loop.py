@@ -68,7 +68,8 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
           data_root: str | os.PathLike[str] | None = None, resume: bool = False,
           max_minutes: float | None = None, steps: int | None = None, stop_at: int | None = None,
           device: str | None = None, progress: bool = True, unlabelled: Sequence[str] | None = None,
-          unlabelled_share: float = 1.0, init: str | os.PathLike[str] | None = None) -> TrainResult:
+          unlabelled_share: float = 1.0, init: str | os.PathLike[str] | None = None,
+          unlabelled_warps: Sequence[str] | None = None) -> TrainResult:
     """Train `cfg` into `out_dir`. Data: `train_set` / `val_set` (indexable datasets of `Sample`) or
     `data_root` (CarlaEvent3D layout, splits `cfg.data.train_split` / `val_split`).
 
@@ -77,8 +78,9 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
     budget for this call (stop cleanly, save). `unlabelled`: recordings whose self-supervised
     contrast-maximisation loss (one random 100 ms window per step, emotive_core/unsupervised) is mixed in
     by gradient balancing: its gradient, rescaled to `unlabelled_share` times the supervised gradient's
-    norm, is added to the supervised one (`step.add_balanced_grads`). `init`: a model checkpoint to
-    fine-tune (its model config and weights replace
+    norm, is added to the supervised one (`step.add_balanced_grads`); `unlabelled_warps`: the warps its
+    focus term sharpens (default `loss.WARPS`, both; `("linear",)`: the flow only). `init`: a model
+    checkpoint to fine-tune (its model config and weights replace
     `cfg.model` and the random initialisation; the optimiser starts afresh; resume such a run with the
     same `init`). Returns a `TrainResult`.
     """
@@ -147,8 +149,13 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
     unl = None
     if unlabelled:
         from emotive_core.recordings.base import split_recording_spec
+        from emotive_core.unsupervised.loss import WARPS
         from emotive_core.unsupervised.training import WindowSampler, open_recording, self_supervised_loss
 
+        warps = tuple(unlabelled_warps or WARPS)
+        if not warps or set(warps) - set(WARPS):
+            raise TrainError(f"--unlabelled-warp {' '.join(warps)}: expected one or more of "
+                             f"{', '.join(WARPS)}")
         specs = [split_recording_spec(spec) for spec in unlabelled]
         unl = WindowSampler([open_recording(p, size, hold_back=False) for p, size in specs], seed + env.rank)
 
@@ -244,7 +251,7 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
                     for p in params:
                         p.grad = None
                     u_batch, u_events = unl.sample(unwrap(model).cfg, env.device)
-                    u_loss, u_parts = self_supervised_loss(model, u_batch, u_events)
+                    u_loss, u_parts = self_supervised_loss(model, u_batch, u_events, warps)
                     if not torch.isfinite(u_loss):
                         raise TrainError(f"step {step + 1}: the self-supervised loss is {float(u_loss)}")
                     u_loss.backward()

@@ -43,6 +43,12 @@ BEND_TAUS = (0.25, 0.5, 0.75)
 #: term can gain (at most 1); looming at |ln M| = 0.05 costs ~0.01
 DEFORM_WEIGHT = 1.0
 DEFORM_TAUS = (0.25, 0.5, 0.75, 1.0)
+#: the warps the focus term sharpens: each event along its pixel's trajectory to the reference
+#: (`trajectory`, the model's own claim) and linearly by the flow `T(1)` (`linear`). `("linear",)`
+#: alone leaves the curve's shape to the supervised loss and the bend prior: the trajectory warp can
+#: sharpen events by changing a pixel's speed profile, from which Algorithm 1 reads M (design choice,
+#: docs/design-choices.md, "Self-supervised loss")
+WARPS = ("trajectory", "linear")
 
 
 def total_variation(control_points: Tensor) -> Tensor:
@@ -87,21 +93,35 @@ def warp_deformation(output: EmotiveOutput, events: Sequence[tuple[Tensor, Tenso
 
 
 def focus_ratio(
-    xy: Tensor, tau: Tensor, output: EmotiveOutput, b: int, taus_ref: Sequence[float] = REFERENCE_TAUS
+    xy: Tensor,
+    tau: Tensor,
+    output: EmotiveOutput,
+    b: int,
+    taus_ref: Sequence[float] = REFERENCE_TAUS,
+    warps: Sequence[str] = WARPS,
 ) -> Tensor:
-    """`mean var(blur IWE_0) / var(blur IWE_ref)` over the references and the two warps (trajectory,
-    linear by `T(1)`) of one batch item's events `xy [N, 2]` (px at the output's resolution) at window
-    times `tau [N]`."""
+    """`mean var(blur IWE_0) / var(blur IWE_ref)` over the references and the `warps` (`trajectory`,
+    `linear` by `T(1)`) of one batch item's events `xy [N, 2]` (px at the output's resolution) at
+    window times `tau [N]`."""
+    unknown = set(warps) - set(WARPS)
+    if unknown or not warps:
+        raise ValueError(f"warps {tuple(warps)}: expected a non-empty subset of {WARPS}")
     size = (int(output.control_points.shape[-2]), int(output.control_points.shape[-1]))
     with torch.no_grad():
         var0 = gaussian_blur(image_of_warped_events(xy, size), BLUR_SIGMA_PX).var(unbiased=False)
     if xy.shape[0] < 2 or float(var0) <= 0.0:
         return output.control_points.sum() * 0.0 + 1.0
-    traj = event_trajectories(output.control_points[b], output.weights[b], output.knots[b], output.degree, xy)
+    traj = None
+    if "trajectory" in warps:
+        cp, wt, kn = output.control_points[b], output.weights[b], output.knots[b]
+        traj = event_trajectories(cp, wt, kn, output.degree, xy)
     terms = []
     for ref in taus_ref:
-        for warped in (warp_by_trajectory(xy, tau, traj, ref), warp_by_flow(xy, tau, output.flow[b], ref)):
-            img = gaussian_blur(image_of_warped_events(warped, size), BLUR_SIGMA_PX)
+        warped = [warp_by_trajectory(xy, tau, traj, ref)] if traj is not None else []
+        if "linear" in warps:
+            warped.append(warp_by_flow(xy, tau, output.flow[b], ref))
+        for w in warped:
+            img = gaussian_blur(image_of_warped_events(w, size), BLUR_SIGMA_PX)
             terms.append(var0 / img.var(unbiased=False).clamp_min(1e-12))
     return torch.stack(terms).mean()
 
@@ -113,13 +133,15 @@ def cmax_loss(
     tv_weight: float = TV_WEIGHT,
     bend_weight: float = BEND_WEIGHT,
     deform_weight: float = DEFORM_WEIGHT,
+    warps: Sequence[str] = WARPS,
 ) -> tuple[Tensor, dict[str, float]]:
     """Total self-supervised loss (scalar) and its parts for a batch: `events[b] = (xy [N, 2], tau [N])`
-    of batch item `b`, coordinates in px of the output's resolution, tau in [0, 1]."""
+    of batch item `b`, coordinates in px of the output's resolution, tau in [0, 1]; the focus term
+    over `warps`."""
     if len(events) != output.control_points.shape[0]:
         raise ValueError(f"{len(events)} event sets for a batch of {output.control_points.shape[0]}")
     focus = torch.stack(
-        [focus_ratio(xy, tau, output, b, taus_ref) for b, (xy, tau) in enumerate(events)]
+        [focus_ratio(xy, tau, output, b, taus_ref, warps) for b, (xy, tau) in enumerate(events)]
     ).mean()
     tv = total_variation(output.control_points)
     bend = trajectory_bend(output)

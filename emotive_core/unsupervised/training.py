@@ -17,7 +17,7 @@ from emotive_core.model.config import ModelConfig
 from emotive_core.model.inputs import collate, prepare_inputs
 from emotive_core.model.weights import longer_side_input_scale
 from emotive_core.representations import grid_map
-from emotive_core.unsupervised.loss import cmax_loss
+from emotive_core.unsupervised.loss import WARPS, cmax_loss
 from emotive_core.unsupervised.warp import event_coordinates
 from emotive_core.unsupervised.windows import (
     HELD_BACK_FRACTION,
@@ -159,9 +159,12 @@ class WindowSampler:
 
 
 def self_supervised_loss(
-    net: torch.nn.Module, batch: dict[str, torch.Tensor], events: tuple[torch.Tensor, torch.Tensor]
+    net: torch.nn.Module,
+    batch: dict[str, torch.Tensor],
+    events: tuple[torch.Tensor, torch.Tensor],
+    warps: Sequence[str] = WARPS,
 ) -> tuple[torch.Tensor, dict[str, float]]:
-    """`cmax_loss` of the last refinement of `net(batch)` (design choice: the loss costs more than the
-    network on CPU; the GRU state still carries the gradient to every refinement)."""
+    """`cmax_loss` (focus over `warps`) of the last refinement of `net(batch)` (design choice: the loss
+    costs more than the network on CPU; the GRU state still carries the gradient to every refinement)."""
     out = net(batch, all_outputs=False)[-1]
-    return cmax_loss(out, [events])
+    return cmax_loss(out, [events], warps=warps)
