@@ -12,6 +12,7 @@ from emotive_core.errors import EmotiveError
 from emotive_core.train.checkpoints import CHECKPOINT
 from emotive_core.train.config import TrainConfig, apply_overrides
 from emotive_core.train.loop import train
+from emotive_core.unsupervised.loss import WARPS
 
 DESCRIPTION = '`emotive-train`: config-driven training of `EmotiveNet` (paper section 4.1, "Implementation").'
 
@@ -42,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--unlabelled-share", type=float, default=1.0,
                    help="that loss's gradient, rescaled to SHARE x the supervised gradient's norm each step, "
                         "is added to it (gradient balancing; default 1)")
-    p.add_argument("--unlabelled-warp", nargs="+", default=None, choices=("trajectory", "linear"),
+    p.add_argument("--unlabelled-warp", nargs="+", default=None, choices=WARPS,
                    help="the warps that loss sharpens: along each pixel's trajectory and / or linearly by "
                         "the flow (default both; `linear` leaves the curve's shape, hence M, to the labels)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")

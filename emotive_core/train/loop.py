@@ -149,13 +149,13 @@ def train(cfg: TrainConfig, out_dir: str | os.PathLike[str], *, train_set: Any =
     unl = None
     if unlabelled:
         from emotive_core.recordings.base import split_recording_spec
-        from emotive_core.unsupervised.loss import WARPS
+        from emotive_core.unsupervised.loss import WARPS, check_warps
         from emotive_core.unsupervised.training import WindowSampler, open_recording, self_supervised_loss
 
-        warps = tuple(unlabelled_warps or WARPS)
-        if not warps or set(warps) - set(WARPS):
-            raise TrainError(f"--unlabelled-warp {' '.join(warps)}: expected one or more of "
-                             f"{', '.join(WARPS)}")
+        try:
+            warps = check_warps(unlabelled_warps or WARPS)
+        except ValueError as exc:
+            raise TrainError(f"--unlabelled-warp: {exc}") from None
         specs = [split_recording_spec(spec) for spec in unlabelled]
         unl = WindowSampler([open_recording(p, size, hold_back=False) for p, size in specs], seed + env.rank)
 

@@ -51,6 +51,13 @@ DEFORM_TAUS = (0.25, 0.5, 0.75, 1.0)
 WARPS = ("trajectory", "linear")
 
 
+def check_warps(warps: Sequence[str]) -> tuple[str, ...]:
+    """`warps` in `WARPS` order, or ValueError naming them unless they are a non-empty subset of it."""
+    if not warps or set(warps) - set(WARPS):
+        raise ValueError(f"warps {' '.join(warps)}: expected one or more of {', '.join(WARPS)}")
+    return tuple(w for w in WARPS if w in warps)
+
+
 def total_variation(control_points: Tensor) -> Tensor:
     """Mean Charbonnier total variation of `[B, N_c, 2, H, W]` control points (px per px)."""
     dx = control_points[..., :, 1:] - control_points[..., :, :-1]
@@ -103,25 +110,23 @@ def focus_ratio(
     """`mean var(blur IWE_0) / var(blur IWE_ref)` over the references and the `warps` (`trajectory`,
     `linear` by `T(1)`) of one batch item's events `xy [N, 2]` (px at the output's resolution) at
     window times `tau [N]`."""
-    unknown = set(warps) - set(WARPS)
-    if unknown or not warps:
-        raise ValueError(f"warps {tuple(warps)}: expected a non-empty subset of {WARPS}")
+    warps = check_warps(warps)
     size = (int(output.control_points.shape[-2]), int(output.control_points.shape[-1]))
     with torch.no_grad():
         var0 = gaussian_blur(image_of_warped_events(xy, size), BLUR_SIGMA_PX).var(unbiased=False)
     if xy.shape[0] < 2 or float(var0) <= 0.0:
         return output.control_points.sum() * 0.0 + 1.0
-    traj = None
     if "trajectory" in warps:
         cp, wt, kn = output.control_points[b], output.weights[b], output.knots[b]
         traj = event_trajectories(cp, wt, kn, output.degree, xy)
     terms = []
     for ref in taus_ref:
-        warped = [warp_by_trajectory(xy, tau, traj, ref)] if traj is not None else []
-        if "linear" in warps:
-            warped.append(warp_by_flow(xy, tau, output.flow[b], ref))
-        for w in warped:
-            img = gaussian_blur(image_of_warped_events(w, size), BLUR_SIGMA_PX)
+        for warp in warps:
+            if warp == "trajectory":
+                warped = warp_by_trajectory(xy, tau, traj, ref)
+            else:
+                warped = warp_by_flow(xy, tau, output.flow[b], ref)
+            img = gaussian_blur(image_of_warped_events(warped, size), BLUR_SIGMA_PX)
             terms.append(var0 / img.var(unbiased=False).clamp_min(1e-12))
     return torch.stack(terms).mean()
 
